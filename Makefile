@@ -1,0 +1,71 @@
+# hexapod: the two commands are `make demo` and `make test` (plus `make bench`).
+# Everything a fresh machine needs is installed by `make setup`, which the others call first.
+
+SHELL := /bin/bash
+PYTHON_BASE := $(shell scripts/find-python)
+VENV := .venv
+PY := $(VENV)/bin/python
+COLCON_VENV := .venv-colcon
+PYVER := $(shell $(PYTHON_BASE) -c 'import sys; print(f"{sys.version_info[0]}.{sys.version_info[1]}")' 2>/dev/null)
+PACKAGES := src/hexapod_kinematics src/hexapod_sim src/hexapod_control
+STAMP := $(VENV)/.installed
+COLCON_STAMP := $(COLCON_VENV)/.installed
+PYTEST_ARGS ?=
+
+.PHONY: setup setup-colcon test unit system lint format demo bench colcon clean lock
+
+setup: $(STAMP)
+
+# Idempotent: the stamp is newer than every input, so a second `make setup` does nothing.
+$(STAMP): requirements.txt constraints.txt $(foreach p,$(PACKAGES),$(p)/setup.py $(p)/package.xml)
+	@test -n "$(PYTHON_BASE)" || (echo "no python3.12/3.11 found" >&2; exit 1)
+	@test -x $(PY) || $(PYTHON_BASE) -m venv $(VENV)
+	$(PY) -m pip install --quiet -r requirements.txt -c constraints.txt
+	$(PY) -m pip install --quiet --no-build-isolation --no-deps $(foreach p,$(PACKAGES),-e $(p))
+	@touch $@
+
+setup-colcon: $(COLCON_STAMP)
+
+$(COLCON_STAMP): requirements-colcon.txt
+	@test -x $(COLCON_VENV)/bin/python || $(PYTHON_BASE) -m venv $(COLCON_VENV)
+	$(COLCON_VENV)/bin/pip install --quiet -r requirements-colcon.txt
+	@touch $@
+
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
+format: setup
+	$(VENV)/bin/ruff format .
+	$(VENV)/bin/ruff check --fix .
+
+# Lint, then every unit and system test. pytest's exit code 5 (nothing collected) fails the run.
+test: setup setup-colcon lint
+	$(PY) -m pytest $(PYTEST_ARGS)
+
+unit: setup
+	$(PY) -m pytest src $(PYTEST_ARGS)
+
+system: setup setup-colcon
+	$(PY) -m pytest tests $(PYTEST_ARGS)
+
+# colcon runs on the runtime interpreter (so the installed executables' shebang is .venv's python)
+# with colcon itself, and the setuptools it wants, taken from .venv-colcon.
+colcon: setup setup-colcon
+	cd ros2_ws && PYTHONPATH=$(CURDIR)/$(COLCON_VENV)/lib/python$(PYVER)/site-packages \
+	  $(CURDIR)/$(PY) -c 'import sys; from colcon_core.command import main; sys.exit(main())' \
+	  build --base-paths src
+
+demo: setup
+	$(PY) -m hexapod_control.demo
+
+bench: setup
+	$(PY) bench/run_all.py
+
+lock:
+	@echo "Regenerate constraints.txt from a fresh venv built with requirements.txt:"
+	@echo "  $(PYTHON_BASE) -m venv /tmp/lockvenv && /tmp/lockvenv/bin/pip install -r requirements.txt"
+	@echo "  then list its .dist-info distributions (see the header of constraints.txt)."
+
+clean:
+	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log .pytest_cache .ruff_cache

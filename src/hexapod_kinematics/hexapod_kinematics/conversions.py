@@ -1,0 +1,342 @@
+"""Message <-> numpy conversion for the kinematics nodes (and the other packages' shared types).
+
+Every ``*_from_msg`` validates what it reads (sizes, names, NaN/Inf, unit quaternions) and raises
+``MessageError`` with a reason a status message can carry. Nothing here does math beyond that.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Pose, PoseStamped, Transform, Twist, TwistStamped
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import (
+    JointTrajectory,
+    JointTrajectoryPoint,
+    MultiDOFJointTrajectory,
+    MultiDOFJointTrajectoryPoint,
+)
+
+from hexapod_kinematics.geometry import LEG_NAMES, N_LEGS
+from hexapod_kinematics.rotations import (
+    check_quaternion,
+    matrix_to_quaternion,
+    quaternion_to_matrix,
+)
+
+BASE_FRAME = 'hexapod_base'
+PLATFORM_FRAME = 'hexapod_platform'
+PLATFORM_JOINT = 'platform'
+"""The one "joint" name of the platform in MultiDOFJointTrajectory messages."""
+
+
+class MessageError(ValueError):
+    """A message cannot be used; the text says why (it goes into a status message)."""
+
+
+# --- time -------------------------------------------------------------------------------------
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """Nanoseconds of a builtin_interfaces/Time."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int, out: Time | None = None) -> Time:
+    """builtin_interfaces/Time of ``ns`` nanoseconds (filled into ``out`` when given)."""
+    out = out if out is not None else Time()
+    out.sec, out.nanosec = divmod(int(ns), 1_000_000_000)
+    return out
+
+
+def duration_to_ns(d: Duration) -> int:
+    """Nanoseconds of a builtin_interfaces/Duration (may be negative)."""
+    return int(d.sec) * 1_000_000_000 + int(d.nanosec)
+
+
+def ns_to_duration(ns: int) -> Duration:
+    """builtin_interfaces/Duration of ``ns`` nanoseconds."""
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return Duration(sec=sec, nanosec=nanosec)
+
+
+# --- poses and twists ------------------------------------------------------------------------
+
+
+def _finite3(x: float, y: float, z: float, what: str) -> np.ndarray:
+    v = np.array([x, y, z], dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise MessageError(f'{what} has a non-finite component: {v.tolist()}')
+    return v
+
+
+def pose_from_msg(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
+    """(p (3,) m, R (3, 3)) of a geometry_msgs/Pose; rejects NaN/Inf and non-unit quaternions."""
+    p = _finite3(pose.position.x, pose.position.y, pose.position.z, 'position')
+    q = pose.orientation
+    try:
+        q = check_quaternion([q.x, q.y, q.z, q.w])
+    except ValueError as exc:
+        raise MessageError(str(exc)) from None
+    return p, quaternion_to_matrix(q)
+
+
+def transform_from_msg(t: Transform) -> tuple[np.ndarray, np.ndarray]:
+    """(p, R) of a geometry_msgs/Transform, validated like ``pose_from_msg``."""
+    p = _finite3(t.translation.x, t.translation.y, t.translation.z, 'translation')
+    q = t.rotation
+    try:
+        q = check_quaternion([q.x, q.y, q.z, q.w])
+    except ValueError as exc:
+        raise MessageError(str(exc)) from None
+    return p, quaternion_to_matrix(q)
+
+
+def pose_to_msg(p: np.ndarray, R: np.ndarray, out: Pose | None = None) -> Pose:
+    """geometry_msgs/Pose of (p, R), written into ``out`` when given."""
+    out = out if out is not None else Pose()
+    q = matrix_to_quaternion(R)
+    out.position.x, out.position.y, out.position.z = float(p[0]), float(p[1]), float(p[2])
+    o = out.orientation
+    o.x, o.y, o.z, o.w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    return out
+
+
+def transform_to_msg(p: np.ndarray, R: np.ndarray, out: Transform | None = None) -> Transform:
+    """geometry_msgs/Transform of (p, R)."""
+    out = out if out is not None else Transform()
+    q = matrix_to_quaternion(R)
+    out.translation.x, out.translation.y, out.translation.z = float(p[0]), float(p[1]), float(p[2])
+    r = out.rotation
+    r.x, r.y, r.z, r.w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+    return out
+
+
+def pose_stamped(p, R, stamp_ns: int, frame_id: str = BASE_FRAME, out=None) -> PoseStamped:
+    """geometry_msgs/PoseStamped in ``frame_id`` at ``stamp_ns``."""
+    out = out if out is not None else PoseStamped()
+    ns_to_stamp(stamp_ns, out.header.stamp)
+    out.header.frame_id = frame_id
+    pose_to_msg(p, R, out.pose)
+    return out
+
+
+def twist_from_msg(t: Twist) -> np.ndarray:
+    """(6,) [v m/s, ω rad/s] of a geometry_msgs/Twist; rejects NaN/Inf."""
+    v = _finite3(t.linear.x, t.linear.y, t.linear.z, 'linear')
+    w = _finite3(t.angular.x, t.angular.y, t.angular.z, 'angular')
+    return np.concatenate([v, w])
+
+
+def twist_to_msg(twist: np.ndarray, out: Twist | None = None) -> Twist:
+    """geometry_msgs/Twist of a (6,) [linear, angular] vector."""
+    out = out if out is not None else Twist()
+    out.linear.x, out.linear.y, out.linear.z = (float(x) for x in twist[:3])
+    out.angular.x, out.angular.y, out.angular.z = (float(x) for x in twist[3:6])
+    return out
+
+
+def twist_stamped(twist, stamp_ns: int, frame_id: str = BASE_FRAME, out=None) -> TwistStamped:
+    """geometry_msgs/TwistStamped (twist of C, base frame) at ``stamp_ns``."""
+    out = out if out is not None else TwistStamped()
+    ns_to_stamp(stamp_ns, out.header.stamp)
+    out.header.frame_id = frame_id
+    twist_to_msg(twist, out.twist)
+    return out
+
+
+# --- the platform reference (one-point MultiDOFJointTrajectory) -------------------------------
+
+
+def reference_to_msg(
+    stamp_ns: int,
+    p: np.ndarray,
+    R: np.ndarray,
+    twist: np.ndarray,
+    accel: np.ndarray,
+    out: MultiDOFJointTrajectory | None = None,
+) -> MultiDOFJointTrajectory:
+    """One-point MultiDOFJointTrajectory: pose, twist (6,) and acceleration (6,) at ``stamp_ns``.
+
+    time_from_start is 0: the point is the reference *at* the header stamp.
+    """
+    if out is None:
+        out = MultiDOFJointTrajectory()
+        out.header.frame_id = BASE_FRAME
+        out.joint_names = [PLATFORM_JOINT]
+        out.points = [_new_point()]
+    ns_to_stamp(stamp_ns, out.header.stamp)
+    pt = out.points[0]
+    transform_to_msg(p, R, pt.transforms[0])
+    twist_to_msg(twist, pt.velocities[0])
+    twist_to_msg(accel, pt.accelerations[0])
+    return out
+
+
+def _new_point() -> MultiDOFJointTrajectoryPoint:
+    pt = MultiDOFJointTrajectoryPoint()
+    pt.transforms = [Transform()]
+    pt.velocities = [Twist()]
+    pt.accelerations = [Twist()]
+    return pt
+
+
+def reference_from_msg(msg: MultiDOFJointTrajectory):
+    """(stamp_ns, p, R, twist (6,), accel (6,)) of a one-point platform reference.
+
+    Missing velocities/accelerations read as zero. Raises ``MessageError`` on malformed input.
+    """
+    if len(msg.points) != 1:
+        raise MessageError(f'reference must have exactly one point, got {len(msg.points)}')
+    if list(msg.joint_names) not in ([PLATFORM_JOINT], []):
+        raise MessageError(
+            f'reference joint_names must be [{PLATFORM_JOINT!r}], got {list(msg.joint_names)}'
+        )
+    if msg.header.frame_id not in (BASE_FRAME, ''):
+        raise MessageError(
+            f'reference frame_id must be {BASE_FRAME!r}, got {msg.header.frame_id!r}'
+        )
+    pt = msg.points[0]
+    if len(pt.transforms) != 1:
+        raise MessageError(f'reference point needs one transform, got {len(pt.transforms)}')
+    p, R = transform_from_msg(pt.transforms[0])
+    twist = twist_from_msg(pt.velocities[0]) if pt.velocities else np.zeros(6)
+    accel = twist_from_msg(pt.accelerations[0]) if pt.accelerations else np.zeros(6)
+    return stamp_to_ns(msg.header.stamp), p, R, twist, accel
+
+
+# --- legs --------------------------------------------------------------------------------------
+
+
+def _leg_order(names: Iterable[str]) -> list[int] | None:
+    """Indices that reorder ``names`` to leg_1..leg_6, None if they are not exactly those six."""
+    names = list(names)
+    if len(names) != N_LEGS or set(names) != set(LEG_NAMES):
+        return None
+    return [names.index(n) for n in LEG_NAMES]
+
+
+def _leg_field(values, order: list[int], field: str, required: bool) -> np.ndarray | None:
+    if len(values) == 0 and not required:
+        return None
+    if len(values) != N_LEGS:
+        raise MessageError(f'{field} has {len(values)} values, expected {N_LEGS}')
+    arr = np.asarray(values, dtype=float)[order]
+    if not np.all(np.isfinite(arr)):
+        raise MessageError(f'{field} has a non-finite value: {arr.tolist()}')
+    return arr
+
+
+def legs_from_joint_state(
+    msg: JointState, require_velocity: bool = False, require_effort: bool = False
+):
+    """(stamp_ns, positions (6,), velocities (6,)|None, efforts (6,)|None), leg_1..leg_6 order.
+
+    Accepts the six leg names in any order; anything else (missing, extra, duplicated names,
+    wrong array sizes, NaN/Inf) raises ``MessageError``.
+    """
+    order = _leg_order(msg.name)
+    if order is None:
+        raise MessageError(f'joint names must be exactly {list(LEG_NAMES)}, got {list(msg.name)}')
+    pos = _leg_field(msg.position, order, 'position', required=True)
+    vel = _leg_field(msg.velocity, order, 'velocity', required=require_velocity)
+    eff = _leg_field(msg.effort, order, 'effort', required=require_effort)
+    return stamp_to_ns(msg.header.stamp), pos, vel, eff
+
+
+def joint_state(
+    stamp_ns: int, position=None, velocity=None, effort=None, out: JointState | None = None
+) -> JointState:
+    """sensor_msgs/JointState of the six legs (names leg_1..leg_6)."""
+    if out is None:
+        out = JointState()
+        out.name = list(LEG_NAMES)
+    ns_to_stamp(stamp_ns, out.header.stamp)
+    out.position = [] if position is None else [float(x) for x in position]
+    out.velocity = [] if velocity is None else [float(x) for x in velocity]
+    out.effort = [] if effort is None else [float(x) for x in effort]
+    return out
+
+
+def legs_reference_to_msg(
+    stamp_ns: int, lengths, rates, accelerations, out: JointTrajectory | None = None
+) -> JointTrajectory:
+    """One-point trajectory_msgs/JointTrajectory of leg lengths, rates, accelerations (SI)."""
+    if out is None:
+        out = JointTrajectory()
+        out.joint_names = list(LEG_NAMES)
+        out.points = [JointTrajectoryPoint()]
+    ns_to_stamp(stamp_ns, out.header.stamp)
+    pt = out.points[0]
+    pt.positions = [float(x) for x in lengths]
+    pt.velocities = [float(x) for x in rates]
+    pt.accelerations = [float(x) for x in accelerations]
+    return out
+
+
+def legs_reference_from_msg(msg: JointTrajectory):
+    """(stamp_ns, lengths, rates, accelerations) of a one-point legs reference, legs in order."""
+    order = _leg_order(msg.joint_names)
+    if order is None:
+        raise MessageError(
+            f'joint names must be exactly {list(LEG_NAMES)}, got {list(msg.joint_names)}'
+        )
+    if len(msg.points) != 1:
+        raise MessageError(f'legs reference must have exactly one point, got {len(msg.points)}')
+    pt = msg.points[0]
+    return (
+        stamp_to_ns(msg.header.stamp),
+        _leg_field(pt.positions, order, 'positions', required=True),
+        _leg_field(pt.velocities, order, 'velocities', required=True),
+        _leg_field(pt.accelerations, order, 'accelerations', required=True),
+    )
+
+
+# --- diagnostics ---------------------------------------------------------------------------------
+
+LEVELS = {
+    'OK': DiagnosticStatus.OK,
+    'WARN': DiagnosticStatus.WARN,
+    'ERROR': DiagnosticStatus.ERROR,
+    'STALE': DiagnosticStatus.STALE,
+}
+
+
+def _format(value) -> str:
+    if isinstance(value, float):
+        return f'{value:.9g}'
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return (
+            '['
+            + ', '.join(
+                _format(float(v)) if isinstance(v, (float, np.floating)) else str(v) for v in value
+            )
+            + ']'
+        )
+    return str(value)
+
+
+def diagnostic_status(
+    name: str,
+    level: str,
+    message: str,
+    values: Mapping[str, object] | None = None,
+    hardware_id: str = 'hexapod',
+    out: DiagnosticStatus | None = None,
+) -> DiagnosticStatus:
+    """diagnostic_msgs/DiagnosticStatus with ``values`` as key/value strings (floats: 9 digits)."""
+    out = out if out is not None else DiagnosticStatus()
+    out.level = LEVELS[level]
+    out.name = name
+    out.message = message
+    out.hardware_id = hardware_id
+    out.values = [KeyValue(key=str(k), value=_format(v)) for k, v in (values or {}).items()]
+    return out
+
+
+def status_values(status: DiagnosticStatus) -> dict[str, str]:
+    """The key/value pairs of a DiagnosticStatus as a dict."""
+    return {kv.key: kv.value for kv in status.values}

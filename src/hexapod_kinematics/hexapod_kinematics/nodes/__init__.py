@@ -1,0 +1,3 @@
+"""ROS 2 node shells: parameters, publishers and subscriptions, conversion, one call into the
+core.
+"""

@@ -1,0 +1,172 @@
+"""Rotations: skew matrices, the SO(3) exponential and logarithm, quaternions, z-x-z Euler angles.
+
+One convention everywhere: a rotation matrix ``R`` maps platform (moving-frame) coordinates to
+base coordinates, as Merlet's R does (seed L495). Quaternions are ``(x, y, z, w)``, the order of
+``geometry_msgs/Quaternion`` and of Pinocchio's ``XYZQUAT``. Euler angles appear only at the
+config/CLI boundary, in the book's intrinsic z-x-z convention R = Rz(ψ) Rx(θ) Rz(φ) (seed L494,
+checked against the TSSM oracle in the digest).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+QUATERNION_UNIT_TOLERANCE = 1e-6
+"""A quaternion whose norm differs from 1 by more than this is rejected, never normalised."""
+
+
+def hat(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrix: ``hat(v) @ a == np.cross(v, a)``.
+
+    This is the standard sign. The book's v̂ printed at seed L2643 is its negative (digest §2.9.2).
+    """
+    return np.array(
+        [[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]],
+        dtype=float,
+    )
+
+
+def exp_so3(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix of the rotation vector ``w`` (3,), radians (Rodrigues).
+
+    Used for the exact pose update of the direct kinematics instead of the book's eq. 4.27 as
+    printed (its v̂ has the wrong sign).
+    """
+    w = np.asarray(w, dtype=float)
+    theta2 = float(w @ w)
+    W = hat(w)
+    if theta2 < 1e-16:
+        # Taylor series: sin(t)/t = 1 - t²/6, (1 - cos t)/t² = 1/2 - t²/24.
+        return np.eye(3) + (1.0 - theta2 / 6.0) * W + (0.5 - theta2 / 24.0) * (W @ W)
+    theta = math.sqrt(theta2)
+    return np.eye(3) + (math.sin(theta) / theta) * W + ((1.0 - math.cos(theta)) / theta2) * (W @ W)
+
+
+def log_so3(R: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) of the rotation matrix ``R``; its norm is in [0, π].
+
+    Accurate near 0 and near π (where the axis comes from the symmetric part of R).
+    """
+    R = np.asarray(R, dtype=float)
+    cos_theta = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if cos_theta > 1.0 - 1e-8:
+        # Small angle: sin θ ≈ θ, so w ≈ vee / 2 (with the next-order correction).
+        s = 0.5 * math.sqrt(max(0.0, float(vee @ vee)))
+        return 0.5 * vee * (1.0 + s * s / 6.0)
+    theta = math.acos(cos_theta)
+    if cos_theta > -0.99:
+        return vee * (theta / (2.0 * math.sin(theta)))
+    # Near π: R = I + 2 a aᵀ - 2I·(...) ⇒ axis from the largest diagonal entry of (R + I)/2.
+    B = 0.5 * (R + np.eye(3))
+    k = int(np.argmax(np.diag(B)))
+    axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
+    axis /= np.linalg.norm(axis)
+    if axis @ vee < 0.0:
+        axis = -axis
+    return axis * theta
+
+
+def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a unit quaternion ``q = (x, y, z, w)`` (see ``check_quaternion``)."""
+    x, y, z, w = (float(c) for c in q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion ``(x, y, z, w)`` with ``w >= 0`` of the rotation matrix ``R`` (Shepperd)."""
+    R = np.asarray(R, dtype=float)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = np.array(
+            [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
+        )
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = np.array(
+            [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
+        )
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = np.array(
+            [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
+        )
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = np.array(
+            [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
+        )
+    if q[3] < 0.0:
+        q = -q
+    return q / np.linalg.norm(q)
+
+
+def check_quaternion(q, tolerance: float = QUATERNION_UNIT_TOLERANCE) -> np.ndarray:
+    """Return ``q`` as a (4,) array after checking it is finite and unit within ``tolerance``.
+
+    Raises ``ValueError`` naming the problem. A non-unit quaternion is an error, not something to
+    normalise: peers that normalise silently corrupt the IK (reference/peers.md §1.5).
+    """
+    q = np.asarray(q, dtype=float)
+    if q.shape != (4,):
+        raise ValueError(f'quaternion must have 4 components (x, y, z, w), got shape {q.shape}')
+    if not np.all(np.isfinite(q)):
+        raise ValueError(f'quaternion has a non-finite component: {q.tolist()}')
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > tolerance:
+        raise ValueError(f'quaternion is not unit: |q| = {norm:.9g} (tolerance {tolerance:g})')
+    return q
+
+
+def rot_x(a: float) -> np.ndarray:
+    """Rotation by ``a`` radians about x."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    """Rotation by ``a`` radians about y."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    """Rotation by ``a`` radians about z."""
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def euler_zxz_to_matrix(psi: float, theta: float, phi: float) -> np.ndarray:
+    """R = Rz(ψ) Rx(θ) Rz(φ), the book's z-x-z Euler angles in radians (seed L494)."""
+    return rot_z(psi) @ rot_x(theta) @ rot_z(phi)
+
+
+def matrix_to_euler_zxz(R: np.ndarray) -> np.ndarray:
+    """(ψ, θ, φ) in radians with θ in [0, π] such that ``euler_zxz_to_matrix(*out) == R``.
+
+    The triple is not unique: (ψ + π, −θ, φ + π) is the same rotation, and at θ = 0 only ψ + φ is
+    defined (this returns φ = 0 there). Compare rotations, never angle triples.
+    """
+    R = np.asarray(R, dtype=float)
+    theta = math.acos(max(-1.0, min(1.0, R[2, 2])))
+    if abs(math.sin(theta)) < 1e-12:
+        psi = math.atan2(R[1, 0], R[0, 0])  # only ψ ± φ is defined; put it all in ψ
+        return np.array([psi, theta, 0.0])
+    psi = math.atan2(R[0, 2], -R[1, 2])
+    phi = math.atan2(R[2, 0], R[2, 1])
+    return np.array([psi, theta, phi])
+
+
+def rotation_angle_between(R_a: np.ndarray, R_b: np.ndarray) -> float:
+    """Angle in radians of the relative rotation ``R_aᵀ R_b``, in [0, π]."""
+    c = 0.5 * (float(np.trace(R_a.T @ R_b)) - 1.0)
+    return math.acos(max(-1.0, min(1.0, c)))

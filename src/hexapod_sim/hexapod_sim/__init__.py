@@ -1,0 +1,3 @@
+"""Simulated 6-UPS plant with closed-chain Pinocchio dynamics, sensors, timing modes, MCAP
+recorder, replay and report; nodes plant, replay.
+"""

@@ -1,0 +1,33 @@
+import os
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'hexapod_sim'
+HERE = os.path.dirname(os.path.realpath(__file__))
+
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE]),
+        ('share/' + PACKAGE, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='hexapod developers',
+    maintainer_email='hexapod@example.org',
+    description=(
+        'Simulated 6-UPS plant with closed-chain Pinocchio dynamics, sensors, timing '
+        'modes, MCAP recorder, replay and report; nodes plant, replay.'
+    ),
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'plant = hexapod_sim.nodes.plant:main',
+            'replay = hexapod_sim.nodes.replay:main',
+            'report = hexapod_sim.report:main',
+        ],
+    },
+)
