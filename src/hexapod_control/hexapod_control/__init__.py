@@ -1,3 +1,10 @@
 """Trajectory generation (Ruckig) and computed-torque control of the 6-UPS; nodes trajectory,
 controller; the bringup (launcher and ROS launch file).
 """
+
+import os as _os
+
+# The math here is 6x6 and 24x24: BLAS threads only add wake-up latency (up to 4x slower
+# np.linalg.solve on this 2-core VM). Set before numpy loads, which importing any module of
+# this package does after this line.
+_os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')

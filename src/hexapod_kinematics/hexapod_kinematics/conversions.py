@@ -211,7 +211,7 @@ def reference_from_msg(msg: MultiDOFJointTrajectory):
 # --- legs --------------------------------------------------------------------------------------
 
 
-def _leg_order(names: Iterable[str]) -> list[int] | None:
+def leg_order(names: Iterable[str]) -> list[int] | None:
     """Indices that reorder ``names`` to leg_1..leg_6, None if they are not exactly those six."""
     names = list(names)
     if len(names) != N_LEGS or set(names) != set(LEG_NAMES):
@@ -219,7 +219,7 @@ def _leg_order(names: Iterable[str]) -> list[int] | None:
     return [names.index(n) for n in LEG_NAMES]
 
 
-def _leg_field(values, order: list[int], field: str, required: bool) -> np.ndarray | None:
+def leg_field(values, order: list[int], field: str, required: bool) -> np.ndarray | None:
     if len(values) == 0 and not required:
         return None
     if len(values) != N_LEGS:
@@ -238,12 +238,12 @@ def legs_from_joint_state(
     Accepts the six leg names in any order; anything else (missing, extra, duplicated names,
     wrong array sizes, NaN/Inf) raises ``MessageError``.
     """
-    order = _leg_order(msg.name)
+    order = leg_order(msg.name)
     if order is None:
         raise MessageError(f'joint names must be exactly {list(LEG_NAMES)}, got {list(msg.name)}')
-    pos = _leg_field(msg.position, order, 'position', required=True)
-    vel = _leg_field(msg.velocity, order, 'velocity', required=require_velocity)
-    eff = _leg_field(msg.effort, order, 'effort', required=require_effort)
+    pos = leg_field(msg.position, order, 'position', required=True)
+    vel = leg_field(msg.velocity, order, 'velocity', required=require_velocity)
+    eff = leg_field(msg.effort, order, 'effort', required=require_effort)
     return stamp_to_ns(msg.header.stamp), pos, vel, eff
 
 
@@ -279,7 +279,7 @@ def legs_reference_to_msg(
 
 def legs_reference_from_msg(msg: JointTrajectory):
     """(stamp_ns, lengths, rates, accelerations) of a one-point legs reference, legs in order."""
-    order = _leg_order(msg.joint_names)
+    order = leg_order(msg.joint_names)
     if order is None:
         raise MessageError(
             f'joint names must be exactly {list(LEG_NAMES)}, got {list(msg.joint_names)}'
@@ -289,9 +289,9 @@ def legs_reference_from_msg(msg: JointTrajectory):
     pt = msg.points[0]
     return (
         stamp_to_ns(msg.header.stamp),
-        _leg_field(pt.positions, order, 'positions', required=True),
-        _leg_field(pt.velocities, order, 'velocities', required=True),
-        _leg_field(pt.accelerations, order, 'accelerations', required=True),
+        leg_field(pt.positions, order, 'positions', required=True),
+        leg_field(pt.velocities, order, 'velocities', required=True),
+        leg_field(pt.accelerations, order, 'accelerations', required=True),
     )
 
 

@@ -185,6 +185,14 @@ class RigidBodyInertia:
             raise PresetError(f'{field}.inertia: must be positive semidefinite')
         return RigidBodyInertia(mass, com, arr)
 
+    def with_mass(self, mass: float, com=None) -> RigidBodyInertia:
+        """The same body with another ``mass`` (kg) and optionally ``com`` (3,) m: the rotational
+        inertia scales with the mass ratio (a point mass if this body has no mass)."""
+        mass = _as_float(mass, 'mass', minimum=0.0)
+        com = self.com if com is None else _as_vector(com, 'com', n=3)
+        inertia = self.inertia * (mass / self.mass) if self.mass > 0.0 else np.zeros((3, 3))
+        return RigidBodyInertia(mass, np.array(com, dtype=float), inertia)
+
 
 @dataclasses.dataclass(frozen=True)
 class LegInertia:

@@ -100,3 +100,8 @@ def stiffness_matrix(J_inv: np.ndarray, leg_stiffness) -> np.ndarray:
     """
     k = np.broadcast_to(np.asarray(leg_stiffness, dtype=float), (6,))
     return J_inv.T @ (k[:, None] * J_inv)
+
+
+def platform_twist(geometry: HexapodGeometry, p: np.ndarray, R: np.ndarray, rho_dot) -> np.ndarray:
+    """(6,) twist [V_C m/s, Ω rad/s] at the pose (p, R) from the leg rates ρ̇ (6,) m/s."""
+    return np.linalg.solve(inverse_jacobian(geometry, p, R), np.asarray(rho_dot, dtype=float))

@@ -41,7 +41,7 @@ class PathSegment:
 
 @dataclasses.dataclass(frozen=True)
 class PathSample:
-    """The platform reference at one instant: pose, twist [V_C, Ω] (6,), acceleration (6,), base frame."""
+    """The reference at one instant: pose, twist [V_C, Ω] (6,), acceleration (6,), base frame."""
 
     position: np.ndarray
     rotation: np.ndarray
@@ -50,7 +50,7 @@ class PathSample:
 
 
 class Path(Protocol):
-    """A planned motion: what the guard needs to verify it, and what the generator needs to follow it."""
+    """A planned motion: what the guard verifies and what the generator follows."""
 
     @property
     def duration(self) -> float:

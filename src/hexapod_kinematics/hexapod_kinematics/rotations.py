@@ -44,25 +44,32 @@ def exp_so3(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + (math.sin(theta) / theta) * W + ((1.0 - math.cos(theta)) / theta2) * (W @ W)
 
 
+def _vee_and_angle(R: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """vee(R − Rᵀ) = 2 sin θ a, sin θ, cos θ and θ = atan2(sin θ, cos θ) (accurate at every θ,
+    unlike acos of the trace, which loses half the digits near 0 and π)."""
+    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    s = 0.5 * math.sqrt(float(vee @ vee))
+    c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
+    return vee, s, c, math.atan2(s, c)
+
+
 def log_so3(R: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) of the rotation matrix ``R``; its norm is in [0, π].
 
     Accurate near 0 and near π (where the axis comes from the symmetric part of R).
     """
     R = np.asarray(R, dtype=float)
-    cos_theta = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
-    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if cos_theta > 1.0 - 1e-8:
-        # Small angle: sin θ ≈ θ, so w ≈ vee / 2 (with the next-order correction).
-        s = 0.5 * math.sqrt(max(0.0, float(vee @ vee)))
-        return 0.5 * vee * (1.0 + s * s / 6.0)
-    theta = math.acos(cos_theta)
-    if cos_theta > -0.99:
-        return vee * (theta / (2.0 * math.sin(theta)))
-    # Near π: R = I + 2 a aᵀ - 2I·(...) ⇒ axis from the largest diagonal entry of (R + I)/2.
-    B = 0.5 * (R + np.eye(3))
-    k = int(np.argmax(np.diag(B)))
-    axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
+    vee, s, c, theta = _vee_and_angle(R)
+    if theta < 1e-6:
+        # θ / sin θ = 1 + θ²/6 + O(θ⁴)
+        return 0.5 * vee * (1.0 + theta * theta / 6.0)
+    if c > -0.99:
+        return vee * (theta / (2.0 * s))
+    # Near π, sin θ is small and vee carries little of the axis: (R + Rᵀ)/2 = cos θ I +
+    # (1 − cos θ) a aᵀ gives a aᵀ; take its largest column, the sign from vee.
+    M = (0.5 * (R + R.T) - c * np.eye(3)) / (1.0 - c)
+    k = int(np.argmax(np.diag(M)))
+    axis = M[:, k] / math.sqrt(max(M[k, k], 1e-300))
     axis /= np.linalg.norm(axis)
     if axis @ vee < 0.0:
         axis = -axis
@@ -167,6 +174,6 @@ def matrix_to_euler_zxz(R: np.ndarray) -> np.ndarray:
 
 
 def rotation_angle_between(R_a: np.ndarray, R_b: np.ndarray) -> float:
-    """Angle in radians of the relative rotation ``R_aᵀ R_b``, in [0, π]."""
-    c = 0.5 * (float(np.trace(R_a.T @ R_b)) - 1.0)
-    return math.acos(max(-1.0, min(1.0, c)))
+    """Angle in radians of the relative rotation ``R_aᵀ R_b``, in [0, π] (atan2 form: accurate
+    to rounding near 0 and π, where acos of the trace only resolves ~1e-8 rad)."""
+    return _vee_and_angle(np.asarray(R_a, dtype=float).T @ np.asarray(R_b, dtype=float))[3]

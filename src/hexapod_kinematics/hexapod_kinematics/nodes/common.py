@@ -200,7 +200,10 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
     node = executor = None
     code = 0
     try:
-        node = factory()
+        try:
+            node = factory()
+        except ValueError as exc:  # every configuration error is a ValueError subclass
+            raise ConfigError(str(exc)) from None
         executor = make_executor(kind)
         executor.add_node(node)
         if hasattr(node, 'run'):

@@ -1,0 +1,215 @@
+"""``bringup``: run the whole graph from a venv, as separate processes or composed in one process.
+
+    bringup [--layout processes|composed] [--executor events|single]
+            [--params-file config/hexapod.yaml] [--namespace hexapod]
+            [--nodes a,b,...] [--without guard] [--set node:param=value ...]
+
+``processes`` (default) is what ``ros2 run`` / ``ros2 launch`` give: one process per node, one
+params file, SIGINT/SIGTERM forwarded, children reaped, a node that fails is reported and stops
+the graph. ``composed`` puts the same node classes in one process on one executor (like a ROS 2
+component container); the plant's loop drives it. Either way the graph ends when the plant ends
+(its ``timing.duration``) or on SIGINT. ROS installs use ``ros2 launch hexapod_control
+hexapod.launch.py``, which reads the same node list (``hexapod_control.graph``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import rclpy
+import yaml
+from rclpy.executors import ExternalShutdownException
+
+from hexapod_control.graph import DEFAULT_NAMESPACE, DEFAULT_PARAMS, GRAPH, NodeSpec, select
+from hexapod_kinematics.geometry import PresetError, find_config_file
+from hexapod_kinematics.nodes.common import EXECUTORS, ConfigError, make_executor, spin
+
+WITHOUT_GUARD_REMAP = 'platform/reference_safe:=platform/reference'
+"""Without the guard, ik and controller read the trajectory's reference directly."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='bringup', description=__doc__.split('\n\n')[0])
+    p.add_argument('--layout', choices=('processes', 'composed'), default='processes')
+    p.add_argument('--executor', choices=EXECUTORS, default='events')
+    p.add_argument(
+        '--params-file',
+        default=DEFAULT_PARAMS,
+        help='ROS params file (a path, or a name in config/)',
+    )
+    p.add_argument('--namespace', default=DEFAULT_NAMESPACE)
+    p.add_argument('--nodes', default=None, help='comma-separated subset of the graph')
+    p.add_argument('--without', default=None, help='comma-separated nodes to leave out')
+    p.add_argument(
+        '--set',
+        action='append',
+        default=[],
+        metavar='NODE:PARAM=VALUE',
+        help="parameter override for one node ('*' for all), e.g. plant:timing.mode=lockstep",
+    )
+    return p
+
+
+def _overrides(items: list[str], specs: tuple[NodeSpec, ...]) -> dict[str, dict[str, object]]:
+    """``node:param=value`` items → {node: {param: value}} (values parsed as YAML scalars)."""
+    out: dict[str, dict[str, object]] = {s.name: {} for s in specs}
+    for item in items:
+        node, sep, assignment = item.partition(':')
+        name, eq, value = assignment.partition('=')
+        if not sep or not eq or not name:
+            raise ConfigError(f'--set expects NODE:PARAM=VALUE, got {item!r}')
+        targets = list(out) if node == '*' else [node]
+        for t in targets:
+            if t not in out:
+                raise ConfigError(f'--set: node {t!r} is not in the graph {sorted(out)}')
+            out[t][name] = yaml.safe_load(value) if value != '' else ''
+    return out
+
+
+def write_overrides(overrides: dict[str, dict[str, object]]) -> Path | None:
+    """The overrides as a second params file with one ``/**/<node>`` section per node.
+
+    rcl applies node-specific params-file sections after ``-p`` rules, so ``-p`` cannot override a
+    value that config/hexapod.yaml sets in a node's section; a later params file can.
+    """
+    sections = {
+        f'/**/{node}': {'ros__parameters': values} for node, values in overrides.items() if values
+    }
+    if not sections:
+        return None
+    fd, name = tempfile.mkstemp(prefix='hexapod-overrides-', suffix='.yaml')
+    with os.fdopen(fd, 'w') as f:
+        yaml.safe_dump(sections, f)
+    return Path(name)
+
+
+def _node_ros_args(spec: NodeSpec, specs, params: list[Path], namespace: str) -> list[str]:
+    args = ['--ros-args', '-r', f'__ns:=/{namespace}']
+    for p in params:
+        args += ['--params-file', str(p)]
+    if spec.name in ('ik', 'controller') and 'guard' not in {s.name for s in specs}:
+        args += ['-r', WITHOUT_GUARD_REMAP]
+    return args
+
+
+def run_processes(specs, params: list[Path], namespace: str, executor: str) -> int:
+    """One process per node; returns the graph's exit code (0 when the plant ended normally)."""
+    bin_dir = Path(sys.prefix) / 'bin'
+    procs: dict[str, subprocess.Popen] = {}
+    stopping = False
+
+    def forward(signum, _frame):
+        nonlocal stopping
+        stopping = True
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signum)
+
+    old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    code = 0
+    try:
+        for spec in specs:
+            exe = bin_dir / spec.executable
+            cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', spec.module]
+            cmd += ['--executor', executor]
+            cmd += _node_ros_args(spec, specs, params, namespace)
+            procs[spec.name] = subprocess.Popen(cmd, env=dict(os.environ))
+        while True:
+            finished = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
+            failed = {n: rc for n, rc in finished.items() if rc not in (0, -signal.SIGINT)}
+            if failed and not stopping:
+                for n, rc in failed.items():
+                    print(
+                        f'[bringup] node {n} exited with code {rc}; stopping the graph',
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                code = 1
+                break
+            if 'plant' in finished or stopping or len(finished) == len(procs):
+                break
+            time.sleep(0.05)
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for name, proc in procs.items():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                print(f'[bringup] node {name} ignored SIGINT; killing it', file=sys.stderr)
+                proc.kill()
+                proc.wait()
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    return code
+
+
+def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) -> int:
+    """Every node of ``specs`` in this process on one executor."""
+    rclpy.init(args=['bringup', *_node_ros_args(GRAPH[0], GRAPH, params, namespace)])
+    nodes = []
+    executor = None
+    code = 0
+    try:
+        executor = make_executor(executor_kind)
+        driver = None
+        for spec in specs:
+            remap = 'guard' not in {s.name for s in specs} and spec.name in ('ik', 'controller')
+            cli_args = ['--ros-args', '-r', WITHOUT_GUARD_REMAP] if remap else None
+            node = spec.node_class()(cli_args=cli_args)
+            nodes.append(node)
+            executor.add_node(node)
+            if spec.drives_time:
+                driver = node
+        if driver is not None:
+            driver.run(executor)
+        else:
+            spin(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (PresetError, ConfigError, ValueError) as exc:
+        print(f'[bringup] configuration error: {exc}', file=sys.stderr, flush=True)
+        code = 2
+    finally:
+        for node in reversed(nodes):
+            if hasattr(node, 'close'):
+                node.close()
+        if executor is not None:
+            executor.shutdown()
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        specs = select(args.nodes, args.without)
+        params = [find_config_file(args.params_file)]
+        extra = write_overrides(_overrides(args.set, specs))
+    except (ValueError, PresetError) as exc:
+        print(f'[bringup] {exc}', file=sys.stderr)
+        return 2
+    if extra is not None:
+        params.append(extra)
+    try:
+        if args.layout == 'composed':
+            return run_composed(specs, params, args.namespace, args.executor)
+        return run_processes(specs, params, args.namespace, args.executor)
+    finally:
+        if extra is not None:
+            extra.unlink(missing_ok=True)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

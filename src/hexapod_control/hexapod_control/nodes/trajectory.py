@@ -1,0 +1,300 @@
+"""``trajectory`` node: user commands → the platform reference, one point per plant tick.
+
+Driven by ``/clock``: at plant tick k (time t_k) it publishes the references of every tick up to
+t_{k+1} not yet published, so the reference pipeline runs a tick ahead of the measurements and the
+controller has the reference of tick k in hand when it answers tick k.
+
+Commands: ``platform/target_pose`` (PoseStamped: a jerk-limited move), ``platform/trajectory``
+(MultiDOFJointTrajectory: waypoints with time_from_start), ``trajectory/halt`` (std_srvs/Trigger:
+decelerate to rest), and an optional demo program (``trajectory.program``) issued at absolute sim
+times. Every command is validated (input, then the whole planned path through the guard, before
+any motion); ``trajectory/status`` says accepted / rejected with the reason / done. A command
+takes effect at the first tick not yet published; its header stamp, when non-zero, must not be
+older than the previous command's (time going backwards is rejected).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from hexapod_control.trajectory_generator import (
+    TrajectoryGenerator,
+    TrajectoryInputError,
+    TrajectoryLimits,
+    Waypoint,
+)
+from hexapod_control.trajectory_program import ProgramRunner, compile_program, load_program
+from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.geometry import find_config_file
+from hexapod_kinematics.nodes.common import (
+    COMMAND_QOS,
+    LOOP_PUB_QOS,
+    LOOP_SUB_QOS,
+    ConfigError,
+    declare,
+    declare_robot,
+    run_node,
+)
+
+
+class TrajectoryNode(Node):
+    """Thin shell over ``TrajectoryGenerator``."""
+
+    def __init__(self, **kwargs):
+        super().__init__('trajectory', **kwargs)
+        preset = declare_robot(self)
+        rate = declare(self, 'timing.rate', 1000.0, 'plant tick rate, Hz', 1.0, 100000.0)
+        self.period_ns = round(1e9 / rate)
+        motion = preset.raw.get('motion') or {}
+        defaults = TrajectoryLimits.from_mapping(motion) if motion else None
+        try:
+            limits = TrajectoryLimits(
+                declare(
+                    self,
+                    'trajectory.velocity_max',
+                    _list(defaults, 'velocity'),
+                    'per-axis speed limits x, y, z (m/s), rx, ry, rz (rad/s)',
+                ),
+                declare(
+                    self,
+                    'trajectory.acceleration_max',
+                    _list(defaults, 'acceleration'),
+                    'per-axis acceleration limits (m/s², rad/s²)',
+                ),
+                declare(
+                    self,
+                    'trajectory.jerk_max',
+                    _list(defaults, 'jerk'),
+                    'per-axis jerk limits (m/s³, rad/s³)',
+                ),
+            )
+        except TrajectoryInputError as exc:
+            raise ConfigError(f'trajectory limits: {exc}') from None
+        self.validator = None
+        if declare(
+            self,
+            'trajectory.validate',
+            True,
+            'verify every command over its whole path with the guard before moving',
+        ):
+            from hexapod_kinematics.guard import GuardConfig, validate_path
+
+            config = GuardConfig.from_preset(preset)
+            self.validator = lambda path: validate_path(config, path)
+        g = preset.geometry
+        self.generator = TrajectoryGenerator(
+            limits,
+            self.period_ns * 1e-9,
+            g.home_position,
+            g.home_rotation,
+            self.validator,
+            max_duration=declare(
+                self, 'trajectory.max_duration', 600.0, 'longest accepted motion, s', 0.001, 1e6
+            ),
+            max_waypoints=declare(
+                self,
+                'trajectory.max_waypoints',
+                20000,
+                'most waypoints in one command',
+                1,
+                1000000,
+            ),
+        )
+        self.runner = None
+        program = declare(
+            self,
+            'trajectory.program',
+            '',
+            'demo program YAML (path or name in config/), issued at absolute sim times',
+        )
+        if program:
+            try:
+                schedule = compile_program(
+                    load_program(find_config_file(program)),
+                    limits,
+                    self.period_ns * 1e-9,
+                    g.home_position,
+                    g.home_rotation,
+                    self.validator,
+                )
+            except ValueError as exc:
+                raise ConfigError(f'trajectory.program {program!r}: {exc}') from None
+            self.runner = ProgramRunner(schedule)
+            self.get_logger().info(
+                f'program {program}: {len(schedule.commands)} commands, ends at '
+                f'{schedule.end_time:.3f} s'
+            )
+        self.next_tick = None  # index of the next tick whose reference is not yet published
+        self.last_command_stamp = 0
+        self.reference = None
+        self.status = DiagnosticStatus()
+        self.pub = self.create_publisher(
+            MultiDOFJointTrajectory, 'platform/reference', LOOP_PUB_QOS
+        )
+        self.status_pub = self.create_publisher(DiagnosticStatus, 'trajectory/status', COMMAND_QOS)
+        self.create_subscription(Clock, '/clock', self.on_clock, LOOP_SUB_QOS)
+        self.create_subscription(
+            PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QOS
+        )
+        self.create_subscription(
+            MultiDOFJointTrajectory, 'platform/trajectory', self.on_trajectory, COMMAND_QOS
+        )
+        self.create_service(Trigger, 'trajectory/halt', self.on_halt)
+
+    # --- the tick -----------------------------------------------------------------------------
+
+    def on_clock(self, msg: Clock) -> None:
+        now_tick = cv.stamp_to_ns(msg.clock) // self.period_ns
+        if self.next_tick is None:
+            self.next_tick = now_tick
+        elif now_tick + 1 < self.next_tick - 1:
+            return  # a repeated start tick or an old clock: already published ahead
+        while self.next_tick <= now_tick + 1:
+            self._publish_tick(self.next_tick)
+            self.next_tick += 1
+        self._report_events()
+
+    def _publish_tick(self, k: int) -> None:
+        t_ns = k * self.period_ns
+        t = t_ns * 1e-9
+        if self.runner is not None and not self.runner.finished:
+            for command, result in self.runner.issue_due(self.generator, t):
+                if not result.accepted:
+                    self.get_logger().error(
+                        f'program step {command.label} rejected: {result.reason}'
+                    )
+        s = self.generator.update(t)
+        self.reference = cv.reference_to_msg(
+            t_ns, s.position, s.rotation, s.twist, s.acceleration, self.reference
+        )
+        self.pub.publish(self.reference)
+
+    def _command_time(self, stamp_ns: int) -> float | None:
+        """Commands start at the first tick not yet published (or later, if stamped later)."""
+        t_free = (self.next_tick if self.next_tick is not None else 0) * self.period_ns
+        if stamp_ns and stamp_ns < self.last_command_stamp:
+            return None
+        if stamp_ns:
+            self.last_command_stamp = stamp_ns
+        start = max(t_free, stamp_ns)
+        return max(start * 1e-9, self.generator.time)
+
+    # --- commands -----------------------------------------------------------------------------
+
+    def on_target_pose(self, msg: PoseStamped) -> None:
+        if msg.header.frame_id != cv.BASE_FRAME:
+            self._status(
+                'ERROR',
+                'rejected',
+                f'frame_id must be {cv.BASE_FRAME!r}, got {msg.header.frame_id!r}',
+            )
+            return
+        t = self._command_time(cv.stamp_to_ns(msg.header.stamp))
+        if t is None:
+            self._status(
+                'ERROR', 'rejected', 'time going backwards: stamp older than the previous command'
+            )
+            return
+        q = msg.pose.orientation
+        p = msg.pose.position
+        self.generator.command_pose(t, [p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+        self._report_events()
+
+    def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
+        if msg.header.frame_id != cv.BASE_FRAME:
+            self._status(
+                'ERROR',
+                'rejected',
+                f'frame_id must be {cv.BASE_FRAME!r}, got {msg.header.frame_id!r}',
+            )
+            return
+        if list(msg.joint_names) != [cv.PLATFORM_JOINT]:
+            self._status(
+                'ERROR',
+                'rejected',
+                f'joint_names must be [{cv.PLATFORM_JOINT!r}], got {list(msg.joint_names)}',
+            )
+            return
+        t = self._command_time(cv.stamp_to_ns(msg.header.stamp))
+        if t is None:
+            self._status(
+                'ERROR', 'rejected', 'time going backwards: stamp older than the previous command'
+            )
+            return
+        try:
+            waypoints = [_waypoint(pt) for pt in msg.points]
+        except ValueError as exc:
+            self._status('ERROR', 'rejected', f'bad waypoint: {exc}')
+            return
+        self.generator.command_waypoints(t, waypoints)
+        self._report_events()
+
+    def on_halt(self, _request, response):
+        t = self._command_time(0)
+        result = self.generator.halt(t)
+        self._report_events()
+        response.success = result.accepted
+        response.message = (
+            f'halting, at rest in {result.duration:.3f} s' if result.accepted else result.reason
+        )
+        return response
+
+    # --- status -------------------------------------------------------------------------------
+
+    def _report_events(self) -> None:
+        for event in self.generator.pop_events():
+            level = 'ERROR' if event.kind == 'rejected' else 'OK'
+            self._status(level, event.kind, event.reason or event.kind, event)
+
+    def _status(self, level: str, kind: str, message: str, event=None) -> None:
+        values = {'kind': kind}
+        if event is not None:
+            values.update(time=event.time, command_id=event.command_id, command=event.command)
+        path = self.generator.active_path
+        values['motion_end_time'] = self.generator.motion_end_time
+        values['moving'] = self.generator.is_moving()
+        del path
+        cv.diagnostic_status(
+            'trajectory',
+            level,
+            f'{kind}: {message}' if kind != message else kind,
+            values,
+            out=self.status,
+        )
+        self.status_pub.publish(self.status)
+        if level == 'ERROR':
+            self.get_logger().warning(f'command {kind}: {message}')
+
+
+def _list(limits, name: str) -> list[float]:
+    return [1.0] * 6 if limits is None else [float(x) for x in getattr(limits, name)]
+
+
+def _waypoint(pt) -> Waypoint:
+    if len(pt.transforms) != 1:
+        raise ValueError(f'each point needs exactly one transform, got {len(pt.transforms)}')
+    tr = pt.transforms[0]
+    twist = cv.twist_from_msg(pt.velocities[0]) if pt.velocities else None
+    accel = cv.twist_from_msg(pt.accelerations[0]) if pt.accelerations else None
+    q = tr.rotation
+    return Waypoint(
+        cv.duration_to_ns(pt.time_from_start) * 1e-9,
+        np.array([tr.translation.x, tr.translation.y, tr.translation.z]),
+        np.array([q.x, q.y, q.z, q.w]),
+        twist,
+        accel,
+    )
+
+
+def main(args=None) -> int:
+    return run_node(TrajectoryNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,514 @@
+"""Compiled fast path of the direct kinematics: one numba kernel per warm-started solve.
+
+The kernel does exactly what ``direct_kinematics.NumpyBackend`` does (the reference the tests
+compare against): IK and residual, quasi-Newton step with a stored LU factorisation of Merlet's
+J⁻¹, exact exponential-map update R ← exp(δθ̂) R, the divergence/singularity/iteration guards, the
+factorisation at the result (assembly-mode sign, next call's Jacobian) and the Kantorovich radius
+(``certification``). Everything lives in one preallocated float64 buffer (model, state, work area
+and output), so a call passes two arrays and allocates nothing: numba's dispatch cost grows by
+about 45 ns per array argument on this machine.
+
+Products and the 6x6 LU factor/solve are written out by hand: inside numba kernels ``@``,
+``np.dot`` and ``np.linalg`` would need scipy's BLAS. ``error_model='numpy'``: a division by zero
+gives inf/NaN (caught by the residual and pivot tests) instead of raising, so the kernel never
+raises on numeric trouble.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# ---- Buffer layout (float64 indices) -------------------------------------------------------
+# Model: written once at construction.
+A_PTS = 0  # (6, 3) base points A_i, m
+B_PTS = 18  # (6, 3) platform points B_i, m (platform frame)
+B_NORM = 36  # (6,) ‖b_i‖, m
+L_MIN = 42  # (6,) leg_length_min, m
+L_MAX = 48  # (6,) leg_length_max, m
+L_MARGIN = 54  # (6,) margin beyond the limits before 'outside_limits', m
+P_TOL = 60  # tolerance on max |ρ_measured − ρ(pose)|, m
+P_MAX_IT = 61  # iteration cap
+P_NEWTON = 62  # 1: Newton-Raphson (refactor every iteration), 0: quasi-Newton
+P_REFRESH = 63  # quasi-Newton: a factorisation is used for at most this many steps
+P_RATIO = 64  # quasi-Newton: refactor when residual_k > ratio * residual_(k-1)
+P_MAX_RES = 65  # divergence guard: residual above this (m) is divergence
+P_MAX_TRANS = 66  # divergence guard: translation step above this (m)
+P_MAX_ROT = 67  # divergence guard: rotation step above this (rad)
+P_PIVOT_TOL = 68  # singular when min |U_kk| <= tol * max |U_kk|
+P_CHECK_LIMITS = 69  # 1: refuse lengths outside [min - margin, max + margin]
+P_CERTIFY = 70  # 1: Kantorovich radius at every converged result
+P_GROWTH = 71  # divergence guard: this many consecutive residual increases
+# State: the last good estimate and the stored factorisation (kept across calls).
+EST = 72  # (12,) p (3) then R (3, 3) row-major
+LU = 84  # (6, 6) LU factors of J⁻¹, row-major, L unit lower
+PIV = 120  # (6,) row interchanges (LAPACK getrf convention, 0-based)
+LU_VALID = 126
+LU_AGE = 127  # steps taken with the stored factorisation
+# Work area.
+X = 128  # (12,) iterate p, R
+N_VEC = 140  # (6, 3) leg unit vectors n_i at the iterate
+ARM = 158  # (6, 3) CB_i = R b_i
+RHO = 176  # (6,) leg lengths at the iterate
+ERR = 182  # (6,) ρ_measured − ρ(iterate)
+STEP = 188  # (6,) Newton step
+ROWSUM = 194  # (6,) row sums of |J⁻¹⁻¹| (certification)
+TMP = 200  # (6,)
+# Output of the last call.
+OUT = 206
+OUT_P = 206  # (3,)
+OUT_R = 209  # (9,)
+OUT_ITER = 218
+OUT_RES = 219
+OUT_SIGN = 220
+OUT_RADIUS = 221
+OUT_BAD = 222  # index of the offending value on malformed input
+OUT_LEN = 16
+U_INV = 224  # (6,) 1 / U_kk of the stored factors (multiplications in the solves)
+INV_L = 232  # (6, 6) L⁻¹ (certification scratch)
+INV = 268  # (6, 6) U⁻¹ L⁻¹ = (J⁻¹)⁻¹ with its columns permuted (certification scratch)
+SIZE = 304
+
+# Return codes (>= 0: ``REASONS`` index; < 0: malformed input, the wrapper raises ValueError).
+CONVERGED = 0
+ITERATION_LIMIT = 1
+DIVERGED = 2
+SINGULAR_JACOBIAN = 3
+OUTSIDE_LIMITS = 4
+REASONS = ('converged', 'iteration_limit', 'diverged', 'singular_jacobian', 'outside_limits')
+ERR_SIZE = -1
+ERR_NONFINITE = -2
+ERR_NONPOSITIVE = -3
+
+SQRT3 = math.sqrt(3.0)
+ROW_SUM_P = 0.5 * (1.0 + SQRT3)
+"""max over unit n and row j of Σ_k |δ_jk − n_j n_k| (certification module docstring)."""
+
+
+@njit(cache=True, error_model='numpy')
+def _evaluate(buf, rho_m):
+    """IK at the iterate: fills N_VEC, ARM, RHO, ERR; returns max |ERR| (inf if not finite)."""
+    px = buf[X]
+    py = buf[X + 1]
+    pz = buf[X + 2]
+    res = 0.0
+    total = 0.0
+    for i in range(6):
+        bx = buf[B_PTS + 3 * i]
+        by = buf[B_PTS + 3 * i + 1]
+        bz = buf[B_PTS + 3 * i + 2]
+        ax = buf[X + 3] * bx + buf[X + 4] * by + buf[X + 5] * bz
+        ay = buf[X + 6] * bx + buf[X + 7] * by + buf[X + 8] * bz
+        az = buf[X + 9] * bx + buf[X + 10] * by + buf[X + 11] * bz
+        lx = px + ax - buf[A_PTS + 3 * i]
+        ly = py + ay - buf[A_PTS + 3 * i + 1]
+        lz = pz + az - buf[A_PTS + 3 * i + 2]
+        rho = math.sqrt(lx * lx + ly * ly + lz * lz)
+        buf[ARM + 3 * i] = ax
+        buf[ARM + 3 * i + 1] = ay
+        buf[ARM + 3 * i + 2] = az
+        inv = 1.0 / rho
+        buf[N_VEC + 3 * i] = lx * inv
+        buf[N_VEC + 3 * i + 1] = ly * inv
+        buf[N_VEC + 3 * i + 2] = lz * inv
+        buf[RHO + i] = rho
+        e = rho_m[i] - rho
+        buf[ERR + i] = e
+        total += e
+        a = abs(e)
+        if a > res:
+            res = a
+    if not math.isfinite(total):
+        return math.inf
+    return res
+
+
+@njit(cache=True, error_model='numpy')
+def _factor(buf):
+    """Build J⁻¹ (rows [n_i, CB_i × n_i], Merlet eq. 5.30) at the iterate and LU-factor it in
+    place (partial pivoting, LAPACK's order). Returns sign(det J⁻¹), or 0 if singular."""
+    for i in range(6):
+        nx = buf[N_VEC + 3 * i]
+        ny = buf[N_VEC + 3 * i + 1]
+        nz = buf[N_VEC + 3 * i + 2]
+        cx = buf[ARM + 3 * i]
+        cy = buf[ARM + 3 * i + 1]
+        cz = buf[ARM + 3 * i + 2]
+        r = LU + 6 * i
+        buf[r] = nx
+        buf[r + 1] = ny
+        buf[r + 2] = nz
+        buf[r + 3] = cy * nz - cz * ny
+        buf[r + 4] = cz * nx - cx * nz
+        buf[r + 5] = cx * ny - cy * nx
+    sign = 1.0
+    umax = 0.0
+    umin = math.inf
+    for k in range(6):
+        p = k
+        amax = abs(buf[LU + 6 * k + k])
+        for i in range(k + 1, 6):
+            a = abs(buf[LU + 6 * i + k])
+            if a > amax:
+                amax = a
+                p = i
+        buf[PIV + k] = p
+        if amax == 0.0 or not math.isfinite(amax):
+            return 0
+        if p != k:
+            sign = -sign
+            for j in range(6):
+                t = buf[LU + 6 * k + j]
+                buf[LU + 6 * k + j] = buf[LU + 6 * p + j]
+                buf[LU + 6 * p + j] = t
+        ukk = buf[LU + 6 * k + k]
+        if ukk < 0.0:
+            sign = -sign
+        if amax > umax:
+            umax = amax
+        if amax < umin:
+            umin = amax
+        inv = 1.0 / ukk
+        buf[U_INV + k] = inv
+        for i in range(k + 1, 6):
+            lik = buf[LU + 6 * i + k] * inv
+            buf[LU + 6 * i + k] = lik
+            for j in range(k + 1, 6):
+                buf[LU + 6 * i + j] -= lik * buf[LU + 6 * k + j]
+    if umin <= buf[P_PIVOT_TOL] * umax:
+        return 0
+    return int(sign)
+
+
+@njit(cache=True, error_model='numpy')
+def _lu_solve(buf, dst):
+    """Solve J⁻¹ x = buf[dst:dst+6] in place with the stored factors (the back substitution
+    multiplies by the stored 1/U_kk: a division on this serial chain costs ~4x a multiply)."""
+    for k in range(6):
+        p = int(buf[PIV + k])
+        if p != k:
+            t = buf[dst + k]
+            buf[dst + k] = buf[dst + p]
+            buf[dst + p] = t
+    for i in range(1, 6):
+        s = buf[dst + i]
+        for j in range(i):
+            s -= buf[LU + 6 * i + j] * buf[dst + j]
+        buf[dst + i] = s
+    for i in range(5, -1, -1):
+        s = buf[dst + i]
+        for j in range(i + 1, 6):
+            s -= buf[LU + 6 * i + j] * buf[dst + j]
+        buf[dst + i] = s * buf[U_INV + i]
+
+
+@njit(cache=True, error_model='numpy')
+def _apply_step(buf):
+    """p ← p + δp; R ← exp(δθ̂) R (Rodrigues, as ``rotations.exp_so3``; not eq. 4.27 as printed,
+    whose v̂ has the wrong sign: digest seed-ch1-4 §2.9.2)."""
+    buf[X] += buf[STEP]
+    buf[X + 1] += buf[STEP + 1]
+    buf[X + 2] += buf[STEP + 2]
+    wx = buf[STEP + 3]
+    wy = buf[STEP + 4]
+    wz = buf[STEP + 5]
+    t2 = wx * wx + wy * wy + wz * wz
+    if t2 < 1e-16:
+        a = 1.0 - t2 / 6.0
+        b = 0.5 - t2 / 24.0
+    else:
+        t = math.sqrt(t2)
+        a = math.sin(t) / t
+        b = (1.0 - math.cos(t)) / t2
+    # E = I + a ŵ + b ŵ², ŵ² = w wᵀ − t² I
+    e00 = 1.0 + b * (wx * wx - t2)
+    e11 = 1.0 + b * (wy * wy - t2)
+    e22 = 1.0 + b * (wz * wz - t2)
+    e01 = -a * wz + b * wx * wy
+    e10 = a * wz + b * wx * wy
+    e02 = a * wy + b * wx * wz
+    e20 = -a * wy + b * wx * wz
+    e12 = -a * wx + b * wy * wz
+    e21 = a * wx + b * wy * wz
+    for j in range(3):
+        r0 = buf[X + 3 + j]
+        r1 = buf[X + 6 + j]
+        r2 = buf[X + 9 + j]
+        buf[X + 3 + j] = e00 * r0 + e01 * r1 + e02 * r2
+        buf[X + 6 + j] = e10 * r0 + e11 * r1 + e12 * r2
+        buf[X + 9 + j] = e20 * r0 + e21 * r1 + e22 * r2
+
+
+@njit(cache=True, error_model='numpy')
+def _second_derivative_bound(buf, H):
+    """C(H) of ``certification.second_derivative_bound`` from RHO and B_NORM; inf if ρ_min <= 0."""
+    s = SQRT3 * H
+    ex = math.exp(s)
+    c = 0.0
+    for i in range(6):
+        rb = buf[B_NORM + i]
+        g = rb * ex
+        rho_min = buf[RHO + i] - s * (1.0 + rb)
+        if rho_min <= 0.0:
+            return math.inf
+        rq = (ROW_SUM_P + 3.0 * g) / rho_min
+        rw = 3.0 * g / rho_min + 3.0 * g + 3.0 * g * g / rho_min
+        if rq > c:
+            c = rq
+        if rw > c:
+            c = rw
+    return c
+
+
+@njit(cache=True, error_model='numpy')
+def _inverse_times_permutation(buf):
+    """INV ← U⁻¹ L⁻¹ from the stored factors, so that (J⁻¹)⁻¹ = INV · P (P the row
+    interchanges). Triangular inverses instead of six serial solves: independent products."""
+    for i in range(6):  # L⁻¹, unit lower triangular
+        for j in range(6):
+            buf[INV_L + 6 * i + j] = 1.0 if i == j else 0.0
+        for j in range(i):
+            s = -buf[LU + 6 * i + j]
+            for k in range(j + 1, i):
+                s -= buf[LU + 6 * i + k] * buf[INV_L + 6 * k + j]
+            buf[INV_L + 6 * i + j] = s
+    for i in range(5, -1, -1):  # INV = U⁻¹ L⁻¹ row by row, bottom up: U · INV = L⁻¹
+        for j in range(6):
+            s = buf[INV_L + 6 * i + j]
+            for k in range(i + 1, 6):
+                s -= buf[LU + 6 * i + k] * buf[INV + 6 * k + j]
+            buf[INV + 6 * i + j] = s * buf[U_INV + i]
+
+
+@njit(cache=True, error_model='numpy')
+def _certify(buf):
+    """Kantorovich radius at the iterate (``certification._radius_from_constants``). Needs the
+    factorisation at the iterate in LU and the residual in ERR."""
+    _inverse_times_permutation(buf)
+    # A0 = ‖(J⁻¹)⁻¹‖∞: the column permutation P does not change row sums.
+    A0 = 0.0
+    for i in range(6):
+        r = 0.0
+        for j in range(6):
+            r += abs(buf[INV + 6 * i + j])
+        if r > A0:
+            A0 = r
+    # B0 = ‖(J⁻¹)⁻¹ ERR‖∞ = ‖INV · (P ERR)‖∞.
+    for i in range(6):
+        buf[TMP + i] = buf[ERR + i]
+    for k in range(6):
+        p = int(buf[PIV + k])
+        if p != k:
+            t = buf[TMP + k]
+            buf[TMP + k] = buf[TMP + p]
+            buf[TMP + p] = t
+    B0 = 0.0
+    for i in range(6):
+        r = 0.0
+        for j in range(6):
+            r += buf[INV + 6 * i + j] * buf[TMP + j]
+        if abs(r) > B0:
+            B0 = abs(r)
+    gamma = 6.0 * _second_derivative_bound(buf, 0.0)
+    h = A0 * gamma * B0
+    if not (h <= 0.5):
+        return math.nan
+    t_star = 2.0 * B0 / (1.0 + math.sqrt(1.0 - 2.0 * h))
+    if not (A0 * gamma * t_star < 1.0):
+        return math.nan
+    H = 2.0 * t_star + (1.0 - A0 * gamma * t_star) / (2.0 * A0 * gamma)
+    gamma = 6.0 * _second_derivative_bound(buf, H)
+    h = A0 * gamma * B0
+    if not (h <= 0.5):
+        return math.nan
+    root = math.sqrt(1.0 - 2.0 * h)
+    t_star = 2.0 * B0 / (1.0 + root)
+    t_2star = (1.0 + root) / (A0 * gamma)
+    if not (A0 * gamma * t_star < 1.0):
+        return math.nan
+    beta_star = A0 / (1.0 - A0 * gamma * t_star)
+    r_conv = min(1.0 / (2.0 * beta_star * gamma), H - t_star)
+    radius = min(r_conv - t_star, t_2star, H)
+    if not (radius >= t_star and radius > 0.0):
+        return math.nan
+    return radius
+
+
+@njit(cache=True, error_model='numpy')
+def _write_output(buf, src, iterations, residual, sign, radius):
+    """Output ← pose at ``src`` (X or EST) and the scalars."""
+    for k in range(12):
+        buf[OUT + k] = buf[src + k]
+    buf[OUT_ITER] = iterations
+    buf[OUT_RES] = residual
+    buf[OUT_SIGN] = sign
+    buf[OUT_RADIUS] = radius
+
+
+@njit(cache=True, error_model='numpy')
+def _commit(buf):
+    """Estimate ← iterate, with one polar re-orthonormalisation step R ← R (3I − RᵀR)/2 so that
+    rounding does not accumulate over millions of warm-started calls (N_VEC is free here)."""
+    for k in range(3):
+        buf[EST + k] = buf[X + k]
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for m in range(3):
+                s += buf[X + 3 + 3 * m + i] * buf[X + 3 + 3 * m + j]
+            buf[N_VEC + 3 * i + j] = (1.5 if i == j else 0.0) - 0.5 * s
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for m in range(3):
+                s += buf[X + 3 + 3 * i + m] * buf[N_VEC + 3 * m + j]
+            buf[EST + 3 + 3 * i + j] = s
+
+
+@njit(cache=True, error_model='numpy')
+def dk_solve(buf, rho_m):
+    """One direct-kinematics solve from the estimate in ``buf``; see ``direct_kinematics``.
+
+    buf (SIZE,) float64, the solver's buffer; rho_m (6,) float64, measured leg lengths, m.
+    Returns a ``REASONS`` index (>= 0) or a negative code for malformed input.
+    """
+    if rho_m.shape[0] != 6:
+        buf[OUT_BAD] = rho_m.shape[0]
+        return ERR_SIZE
+    for i in range(6):
+        r = rho_m[i]
+        if not math.isfinite(r):
+            buf[OUT_BAD] = i
+            return ERR_NONFINITE
+        if r <= 0.0:
+            buf[OUT_BAD] = i
+            return ERR_NONPOSITIVE
+    for k in range(12):
+        buf[X + k] = buf[EST + k]
+    if buf[P_CHECK_LIMITS] != 0.0:
+        for i in range(6):
+            r = rho_m[i]
+            if r < buf[L_MIN + i] - buf[L_MARGIN + i] or r > buf[L_MAX + i] + buf[L_MARGIN + i]:
+                _write_output(buf, X, 0, math.nan, 0, math.nan)
+                return OUTSIDE_LIMITS
+    max_it = int(buf[P_MAX_IT])
+    newton = buf[P_NEWTON] != 0.0
+    refresh = buf[P_REFRESH]
+    ratio = buf[P_RATIO]
+    growth_limit = int(buf[P_GROWTH])
+    k = 0
+    growth = 0
+    prev = math.inf
+    res = _evaluate(buf, rho_m)
+    reason = CONVERGED
+    while True:
+        if not (res <= buf[P_MAX_RES]):  # also catches inf/NaN
+            reason = DIVERGED
+            break
+        if res <= buf[P_TOL]:
+            reason = CONVERGED
+            break
+        if k >= max_it:
+            reason = ITERATION_LIMIT
+            break
+        if res > prev:
+            growth += 1
+            if growth >= growth_limit:
+                reason = DIVERGED
+                break
+        else:
+            growth = 0
+        if (
+            newton
+            or buf[LU_VALID] == 0.0
+            or buf[LU_AGE] >= refresh
+            or (k > 0 and res > ratio * prev)
+        ):
+            if _factor(buf) == 0:
+                buf[LU_VALID] = 0.0
+                reason = SINGULAR_JACOBIAN
+                break
+            buf[LU_VALID] = 1.0
+            buf[LU_AGE] = 0.0
+        for i in range(6):
+            buf[STEP + i] = buf[ERR + i]
+        _lu_solve(buf, STEP)
+        buf[LU_AGE] += 1.0
+        big_t = max(abs(buf[STEP]), abs(buf[STEP + 1]), abs(buf[STEP + 2]))
+        big_r = max(abs(buf[STEP + 3]), abs(buf[STEP + 4]), abs(buf[STEP + 5]))
+        if not (big_t <= buf[P_MAX_TRANS] and big_r <= buf[P_MAX_ROT]):
+            reason = DIVERGED
+            break
+        _apply_step(buf)
+        prev = res
+        k += 1
+        res = _evaluate(buf, rho_m)
+    if reason != CONVERGED:
+        buf[LU_VALID] = 0.0
+        _write_output(buf, X, k, res, 0, math.nan)
+        return reason
+    # At the result: factorise (assembly-mode sign; next call's Jacobian), certify, commit.
+    sign = _factor(buf)
+    radius = math.nan
+    if sign == 0:
+        buf[LU_VALID] = 0.0
+    else:
+        buf[LU_VALID] = 1.0
+        buf[LU_AGE] = 0.0
+        if buf[P_CERTIFY] != 0.0:
+            radius = _certify(buf)
+    _commit(buf)
+    _write_output(buf, EST, k, res, sign, radius)
+    return CONVERGED
+
+
+@njit(cache=True, error_model='numpy')
+def dk_solve_stream(buf, rho_stream, out_iterations, out_poses):
+    """Warm-started solves of a (K, 6) stream in one compiled loop (benchmarks and tests).
+
+    out_iterations (K,) int64 gets the iteration count (−1 − reason on failure), out_poses
+    (K, 12) the output p, R of every call.
+    """
+    for k in range(rho_stream.shape[0]):
+        code = dk_solve(buf, rho_stream[k])
+        if code == CONVERGED:
+            out_iterations[k] = int(buf[OUT_ITER])
+        else:
+            out_iterations[k] = -1 - code
+        for j in range(12):
+            out_poses[k, j] = buf[OUT + j]
+
+
+def make_buffer(geometry, settings: dict) -> np.ndarray:
+    """The kernel's buffer for ``geometry`` (a ``HexapodGeometry``) and the solver ``settings``
+    (keys as in ``DirectKinematics``); the estimate is the home pose, no factorisation yet."""
+    buf = np.zeros(SIZE)
+    buf[A_PTS : A_PTS + 18] = np.asarray(geometry.base_points, dtype=float).ravel()
+    buf[B_PTS : B_PTS + 18] = np.asarray(geometry.platform_points, dtype=float).ravel()
+    buf[B_NORM : B_NORM + 6] = np.linalg.norm(geometry.platform_points, axis=1)
+    buf[L_MIN : L_MIN + 6] = geometry.leg_length_min
+    buf[L_MAX : L_MAX + 6] = geometry.leg_length_max
+    buf[L_MARGIN : L_MARGIN + 6] = settings['limit_margin']
+    buf[P_TOL] = settings['tolerance']
+    buf[P_MAX_IT] = settings['max_iterations']
+    buf[P_NEWTON] = 1.0 if settings['method'] == 'newton' else 0.0
+    buf[P_REFRESH] = settings['jacobian_refresh']
+    buf[P_RATIO] = settings['refresh_ratio']
+    buf[P_MAX_RES] = settings['max_residual']
+    buf[P_MAX_TRANS] = settings['max_translation_step']
+    buf[P_MAX_ROT] = settings['max_rotation_step']
+    buf[P_PIVOT_TOL] = settings['pivot_tolerance']
+    buf[P_CHECK_LIMITS] = 1.0 if settings['check_limits'] else 0.0
+    buf[P_CERTIFY] = 1.0 if settings['certify'] else 0.0
+    buf[P_GROWTH] = settings['growth_limit']
+    buf[EST : EST + 3] = geometry.home_position
+    buf[EST + 3 : EST + 12] = np.asarray(geometry.home_rotation, dtype=float).ravel()
+    return buf
+
+
+def warm_up(buf: np.ndarray, leg_lengths: np.ndarray) -> None:
+    """Compile (or load from numba's cache) the kernels on a scratch copy of ``buf``."""
+    scratch = buf.copy()
+    dk_solve(scratch, np.ascontiguousarray(leg_lengths, dtype=float))

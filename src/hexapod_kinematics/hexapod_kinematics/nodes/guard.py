@@ -1,0 +1,202 @@
+"""``guard`` node: the singularity and workspace guard between trajectory and ik.
+
+Subscribes ``platform/reference`` (the trajectory's one-point reference per tick) and
+``platform/pose_estimate`` (the measured pose), publishes ``platform/reference_safe`` (the
+reference that passed every layer, or the controlled stop the guard substitutes), and
+``guard/state`` (DiagnosticArray, transient local: per-layer margins and the verdict, at
+``state_period`` and at once on every change of mode or fault).
+
+A reference that violates a layer, or whose own braking would not stay inside every layer, or a
+measured pose inside its stop band, starts a controlled stop within the velocity/acceleration
+limits (no jump in the reference) and latches the fault; ``guard/reset`` (std_srvs/Trigger) clears
+it only once the condition has cleared. ``guard/validate`` (PoseStamped in) answers "would a move
+to this pose from the current reference be accepted?" on ``guard/validation`` (DiagnosticStatus),
+without moving, like PI's ``VMO?``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.guard import GuardConfig, RuntimeGuard, would_accept
+from hexapod_kinematics.nodes.common import (
+    COMMAND_QOS,
+    LATCHED_QOS,
+    LOOP_PUB_QOS,
+    LOOP_SUB_QOS,
+    declare,
+    declare_robot,
+    run_node,
+)
+from hexapod_kinematics.path import PathSample
+
+
+class GuardNode(Node):
+    """Thin shell over ``RuntimeGuard`` and ``would_accept``."""
+
+    def __init__(self, **kwargs):
+        super().__init__('guard', **kwargs)
+        preset = declare_robot(self)
+        self.config = GuardConfig.from_preset(preset)
+        g = preset.geometry
+        self.guard = RuntimeGuard(
+            self.config,
+            initial=PathSample(g.home_position, g.home_rotation, np.zeros(6), np.zeros(6)),
+        )
+        self.state_period_ns = int(
+            1e9
+            * declare(
+                self,
+                'guard.state_period',
+                0.1,
+                'period of guard/state, s (sim); also on change',
+                0.001,
+                60.0,
+            )
+        )
+        self.measured = None  # (stamp, p, R)
+        self.last_reference_ns = 0
+        self.reference_pose = (g.home_position, g.home_rotation)
+        self.last_state_ns = -(1 << 62)
+        self.last_signature = None
+        self.out = None
+        self.passed = 0
+        self.substituted = 0
+        self.pub = self.create_publisher(
+            MultiDOFJointTrajectory, 'platform/reference_safe', LOOP_PUB_QOS
+        )
+        self.state_pub = self.create_publisher(DiagnosticArray, 'guard/state', LATCHED_QOS)
+        self.validation_pub = self.create_publisher(
+            DiagnosticStatus, 'guard/validation', COMMAND_QOS
+        )
+        self.create_subscription(
+            MultiDOFJointTrajectory, 'platform/reference', self.on_reference, LOOP_SUB_QOS
+        )
+        self.create_subscription(PoseStamped, 'platform/pose_estimate', self.on_pose, LOOP_SUB_QOS)
+        self.create_subscription(PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS)
+        self.create_service(Trigger, 'guard/reset', self.on_reset)
+
+    def on_pose(self, msg: PoseStamped) -> None:
+        try:
+            p, R = cv.pose_from_msg(msg.pose)
+        except cv.MessageError:
+            return  # the observer reports its own failures
+        self.measured = (cv.stamp_to_ns(msg.header.stamp), p, R)
+
+    def on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+        stamp = cv.stamp_to_ns(msg.header.stamp)
+        self.last_reference_ns = max(self.last_reference_ns, stamp)
+        try:
+            _, p, R, twist, accel = cv.reference_from_msg(msg)
+            sample = PathSample(p, R, twist, accel)
+        except cv.MessageError as exc:
+            self.get_logger().error(f'malformed reference: {exc}', throttle_duration_sec=1.0)
+            sample = None
+        measured = None
+        if self.measured is not None and self.measured[0] <= stamp:
+            measured = (self.measured[1], self.measured[2])
+        safe, state = self.guard.update(stamp * 1e-9, sample, measured)
+        if safe is not None:
+            self.out = cv.reference_to_msg(
+                stamp, safe.position, safe.rotation, safe.twist, safe.acceleration, self.out
+            )
+            self.pub.publish(self.out)
+            self.reference_pose = (safe.position, safe.rotation)
+            if state.mode == 'passing':
+                self.passed += 1
+            else:
+                self.substituted += 1
+        signature = (state.mode, state.latched, state.fault)
+        if signature != self.last_signature or stamp - self.last_state_ns >= self.state_period_ns:
+            if state.fault is not None and signature != self.last_signature:
+                self.get_logger().error(f'guard stop: {state.fault.message}')
+            self._publish_state(stamp, state)
+            self.last_signature = signature
+
+    def _publish_state(self, stamp: int, state) -> None:
+        level = 'ERROR' if state.latched else ('WARN' if state.warnings else 'OK')
+        message = state.fault.message if state.fault is not None else state.mode
+        summary = cv.diagnostic_status(
+            'guard',
+            level,
+            message,
+            {
+                'stamp_ns': stamp,
+                'mode': state.mode,
+                'latched': state.latched,
+                'fault_layer': state.fault.layer if state.fault else '',
+                'fault_margin': state.fault.margin if state.fault else 0.0,
+                'warnings': ','.join(state.warnings),
+                'output_ok': state.output_ok,
+                'passed': self.passed,
+                'substituted': self.substituted,
+            },
+        )
+        statuses = [summary]
+        if state.report is not None:
+            layers = DiagnosticStatus(
+                name='guard/layers',
+                hardware_id='hexapod',
+                level=summary.level,
+                message=state.report.describe(),
+            )
+            layers.values = [KeyValue(key=k, value=v) for k, v in state.report.as_key_values()]
+            statuses.append(layers)
+        msg = DiagnosticArray()
+        cv.ns_to_stamp(stamp, msg.header.stamp)
+        msg.status = statuses
+        self.state_pub.publish(msg)
+        self.last_state_ns = stamp
+
+    def on_validate(self, msg: PoseStamped) -> None:
+        try:
+            p, R = cv.pose_from_msg(msg.pose)
+            request = (p, R)
+        except cv.MessageError as exc:
+            request = None
+            reason = str(exc)
+        if request is None:
+            status = cv.diagnostic_status(
+                'guard/validate',
+                'ERROR',
+                f'rejected: {reason}',
+                {'accepted': False, 'layer': 'input'},
+            )
+        else:
+            result = would_accept(
+                self.config,
+                request,
+                current_pose=self.reference_pose,
+                frame_id=msg.header.frame_id,
+            )
+            status = cv.diagnostic_status(
+                'guard/validate',
+                'OK' if result.accepted else 'ERROR',
+                result.describe(),
+                {
+                    'accepted': result.accepted,
+                    'layer': result.layer or '',
+                    'bitmask': result.bitmask,
+                },
+            )
+            status.values += [KeyValue(key=k, value=v) for k, v in result.as_key_values()]
+        self.validation_pub.publish(status)
+
+    def on_reset(self, _request, response):
+        # The guard's time line is the reference stamps (a tick ahead of the clock).
+        response.success, response.message = self.guard.reset(self.last_reference_ns * 1e-9)
+        return response
+
+
+def main(args=None) -> int:
+    return run_node(GuardNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

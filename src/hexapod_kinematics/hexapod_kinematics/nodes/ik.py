@@ -1,0 +1,107 @@
+"""``ik`` node: platform reference → leg lengths, rates and accelerations.
+
+Subscribes ``platform/reference_safe`` (one-point MultiDOFJointTrajectory), publishes
+``legs/reference`` (one-point JointTrajectory, same stamp) and ``ik/status``. A reference whose
+legs leave their stroke, or that is malformed, is reported on ``ik/status`` and not passed on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
+from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
+
+from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.inverse_kinematics import leg_kinematics
+from hexapod_kinematics.jacobian import inverse_jacobian_from_legs, leg_accelerations
+from hexapod_kinematics.nodes.common import (
+    COMMAND_QOS,
+    LOOP_PUB_QOS,
+    LOOP_SUB_QOS,
+    declare,
+    declare_robot,
+    run_node,
+)
+
+
+class InverseKinematicsNode(Node):
+    """Thin shell over ``leg_kinematics`` / ``inverse_jacobian`` / ``leg_accelerations``."""
+
+    def __init__(self, **kwargs):
+        super().__init__('ik', **kwargs)
+        self.preset = declare_robot(self)
+        self.geometry = self.preset.geometry
+        self.status_period_ns = int(
+            1e9
+            * declare(
+                self, 'status_period', 0.5, 'period of ik/status when all is well, s', 0.0, 60.0
+            )
+        )
+        self.out = None
+        self.status = DiagnosticStatus()
+        self.last_status_ns = -(1 << 62)
+        self.published = 0
+        self.rejected = 0
+        self.last_reason = ''
+        self.pub = self.create_publisher(JointTrajectory, 'legs/reference', LOOP_PUB_QOS)
+        self.status_pub = self.create_publisher(DiagnosticStatus, 'ik/status', COMMAND_QOS)
+        self.create_subscription(
+            MultiDOFJointTrajectory, 'platform/reference_safe', self.on_reference, LOOP_SUB_QOS
+        )
+
+    def on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+        try:
+            stamp, p, R, twist, accel = cv.reference_from_msg(msg)
+        except cv.MessageError as exc:
+            self._reject(0, f'malformed reference: {exc}')
+            return
+        legs = leg_kinematics(self.geometry, p, R)
+        rho = legs.lengths
+        g = self.geometry
+        outside = np.nonzero((rho < g.leg_length_min) | (rho > g.leg_length_max))[0]
+        if outside.size:
+            i = int(outside[0])
+            self._reject(
+                stamp,
+                f'unreachable: leg {i + 1} would be {rho[i]:.6f} m, stroke '
+                f'[{g.leg_length_min[i]:.6f}, {g.leg_length_max[i]:.6f}] m',
+            )
+            return
+        rates = inverse_jacobian_from_legs(legs) @ twist
+        accelerations = leg_accelerations(g, p, R, twist, accel)
+        self.out = cv.legs_reference_to_msg(stamp, rho, rates, accelerations, self.out)
+        self.pub.publish(self.out)
+        self.published += 1
+        if stamp - self.last_status_ns >= self.status_period_ns:
+            self._status(stamp, 'OK', 'references passed on')
+
+    def _reject(self, stamp: int, reason: str) -> None:
+        self.rejected += 1
+        self.last_reason = reason
+        self.get_logger().warning(reason, throttle_duration_sec=1.0)
+        self._status(stamp, 'ERROR', reason)
+
+    def _status(self, stamp: int, level: str, message: str) -> None:
+        self.last_status_ns = stamp
+        cv.diagnostic_status(
+            'ik',
+            level,
+            message,
+            {
+                'stamp_ns': stamp,
+                'published': self.published,
+                'rejected': self.rejected,
+                'last_rejection': self.last_reason,
+            },
+            out=self.status,
+        )
+        self.status_pub.publish(self.status)
+
+
+def main(args=None) -> int:
+    return run_node(InverseKinematicsNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

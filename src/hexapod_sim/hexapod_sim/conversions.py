@@ -1,0 +1,109 @@
+"""Message <-> numpy conversion for the simulation nodes (the shared types are in
+hexapod_kinematics.conversions)."""
+
+from __future__ import annotations
+
+import numpy as np
+from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker, MarkerArray
+
+from hexapod_kinematics.conversions import (
+    BASE_FRAME,
+    MessageError,
+    leg_field,
+    leg_order,
+    ns_to_stamp,
+    stamp_to_ns,
+)
+from hexapod_kinematics.geometry import LEG_NAMES
+
+
+def effort_command_from_msg(msg: JointState) -> tuple[int, np.ndarray]:
+    """(stamp_ns, efforts (6,) N in leg_1..leg_6 order) of a ``legs/effort_command``.
+
+    Names must be exactly the six legs (any order), efforts 6 finite numbers; position and
+    velocity are ignored. Raises ``MessageError``.
+    """
+    order = leg_order(msg.name)
+    if order is None:
+        raise MessageError(f'joint names must be exactly {list(LEG_NAMES)}, got {list(msg.name)}')
+    return stamp_to_ns(msg.header.stamp), leg_field(msg.effort, order, 'effort', required=True)
+
+
+def clock(t_ns: int, out: Clock | None = None) -> Clock:
+    """rosgraph_msgs/Clock at ``t_ns``."""
+    out = out if out is not None else Clock()
+    ns_to_stamp(t_ns, out.clock)
+    return out
+
+
+def diagnostic_array(t_ns: int, statuses) -> DiagnosticArray:
+    """diagnostic_msgs/DiagnosticArray of ``statuses`` at ``t_ns``."""
+    out = DiagnosticArray()
+    ns_to_stamp(t_ns, out.header.stamp)
+    out.status = list(statuses)
+    return out
+
+
+def _point(v) -> Point:
+    return Point(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+
+class MarkerBuilder:
+    """visualization_msgs/MarkerArray of the machine: base and platform outlines, six legs
+    (cylinder part and rod part), in ``hexapod_base`` so Foxglove/RViz show it moving."""
+
+    def __init__(
+        self,
+        base_points: np.ndarray,
+        platform_points: np.ndarray,
+        leg_radius: float,
+        cylinder_length: float,
+    ):
+        self.A = np.asarray(base_points, dtype=float)
+        self.B = np.asarray(platform_points, dtype=float)
+        self.radius = float(leg_radius)
+        self.cylinder_length = float(cylinder_length)
+        self.msg = MarkerArray()
+        lifetime = Duration(sec=0, nanosec=0)
+        specs = [
+            ('base', Marker.LINE_STRIP, (0.5, 0.5, 0.5, 1.0), 0.004),
+            ('platform', Marker.LINE_STRIP, (0.1, 0.4, 0.9, 1.0), 0.004),
+            ('cylinders', Marker.LINE_LIST, (0.8, 0.5, 0.1, 1.0), 2.0 * self.radius),
+            ('rods', Marker.LINE_LIST, (0.8, 0.8, 0.8, 1.0), self.radius),
+        ]
+        for i, (ns, kind, rgba, width) in enumerate(specs):
+            m = Marker()
+            m.header.frame_id = BASE_FRAME
+            m.ns = ns
+            m.id = i
+            m.type = kind
+            m.action = Marker.ADD
+            m.pose.orientation.w = 1.0
+            m.scale.x = width
+            m.color.r, m.color.g, m.color.b, m.color.a = rgba
+            m.lifetime = lifetime
+            self.msg.markers.append(m)
+        closed = [*range(6), 0]
+        self.msg.markers[0].points = [_point(self.A[i]) for i in closed]
+
+    def update(self, t_ns: int, p: np.ndarray, R: np.ndarray) -> MarkerArray:
+        """The markers at pose (p, R)."""
+        Bw = p + self.B @ R.T
+        for m in self.msg.markers:
+            ns_to_stamp(t_ns, m.header.stamp)
+        self.msg.markers[1].points = [_point(Bw[i]) for i in (*range(6), 0)]
+        legs = Bw - self.A
+        n = legs / np.linalg.norm(legs, axis=1)[:, None]
+        split = self.A + self.cylinder_length * n
+        cyl, rod = [], []
+        for i in range(6):
+            cyl += [_point(self.A[i]), _point(split[i])]
+            rod += [_point(split[i]), _point(Bw[i])]
+        self.msg.markers[2].points = cyl
+        self.msg.markers[3].points = rod
+        return self.msg

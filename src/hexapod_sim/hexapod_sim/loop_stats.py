@@ -1,0 +1,138 @@
+"""Loop timing bookkeeping of the plant: latency, deadline misses, and the VM's own stalls.
+
+Per tick k the plant records when it published measurement k (``published``) and when the command
+answering it arrived (``answered``), both wall-clock ``perf_counter_ns``. A tick is **missed** when
+its command had not arrived by the time tick k+1 was due (realtime), or never arrived (the lockstep
+wait timed out, or the plant skipped the tick). **Latency** = answer time − publish time.
+
+Misses are counted twice: in total, and outside stalls. A *stall* is a gap of at least
+``stall_threshold_ns`` in the plant's own loop during which its thread got little CPU (less than
+half the gap): the VM or the scheduler did not run the plant, so it could neither publish nor
+receive (this VM loses 1-3 % of 1 ms ticks that way whatever runs, reference/loop-limit.md). A
+gap in which the plant thread was busy (a long callback of our own, e.g. in the composed layout)
+is *not* a stall: its misses count against us. A tick is missed "in a stall" when a stall
+overlaps the interval from its due publication to the next tick's due time.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+STALL_THRESHOLD_NS = 5_000_000
+
+
+@dataclasses.dataclass
+class LoopSummary:
+    """Totals of a run (or of a window)."""
+
+    ticks: int
+    answered: int
+    misses: int
+    misses_in_stalls: int
+    skipped: int
+    stalls: int
+    stall_time_s: float
+    latency_p50_us: float
+    latency_p99_us: float
+    latency_max_us: float
+
+    @property
+    def misses_outside_stalls(self) -> int:
+        return self.misses - self.misses_in_stalls
+
+    def as_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d['misses_outside_stalls'] = self.misses_outside_stalls
+        d['miss_rate'] = self.misses / self.ticks if self.ticks else 0.0
+        d['miss_rate_outside_stalls'] = (
+            self.misses_outside_stalls / self.ticks if self.ticks else 0.0
+        )
+        return d
+
+
+class LoopStats:
+    """Append-only per-tick records; summaries over the whole run or its last ticks."""
+
+    def __init__(self, period_ns: int, stall_threshold_ns: int = STALL_THRESHOLD_NS):
+        self.period_ns = int(period_ns)
+        self.stall_threshold_ns = int(stall_threshold_ns)
+        self.due: list[int] = []  # wall time tick k was due (or published, in lockstep)
+        self.published: list[int] = []  # 0 = skipped (never published)
+        self.answered: list[int] = []  # 0 = no answer
+        self.missed: list[bool] = []
+        self.stalls: list[tuple[int, int]] = []  # (start, end) wall ns
+        self.decided = 0  # ticks [0, decided) have been closed
+        self._loop_wall = 0
+        self._loop_cpu = 0
+
+    # --- recording ------------------------------------------------------------------------
+
+    def loop(self, wall_ns: int, thread_cpu_ns: int) -> None:
+        """Call once per iteration of the plant's loop; detects stalls from the gap."""
+        if self._loop_wall:
+            gap = wall_ns - self._loop_wall
+            if gap >= self.stall_threshold_ns and thread_cpu_ns - self._loop_cpu < gap // 2:
+                self.stalls.append((self._loop_wall, wall_ns))
+        self._loop_wall = wall_ns
+        self._loop_cpu = thread_cpu_ns
+
+    def tick(self, k: int, due_ns: int, published_ns: int) -> None:
+        """Tick k was due at ``due_ns`` and published at ``published_ns`` (0: skipped)."""
+        while len(self.due) <= k:
+            self.due.append(0)
+            self.published.append(0)
+            self.answered.append(0)
+            self.missed.append(False)
+        self.due[k] = due_ns
+        self.published[k] = published_ns
+
+    def answer(self, k: int, wall_ns: int) -> bool:
+        """The command for tick k arrived at ``wall_ns``; True if it is the first for k."""
+        if k < len(self.answered) and self.answered[k] == 0:
+            self.answered[k] = wall_ns
+            return True
+        return False
+
+    def close_tick(self, k: int, deadline_ns: int | None) -> bool:
+        """Decide tick k: missed if unanswered, or answered after ``deadline_ns`` (None: any
+        answer counts, lockstep). Returns True when missed."""
+        a = self.answered[k]
+        missed = a == 0 or (deadline_ns is not None and a > deadline_ns)
+        self.missed[k] = missed
+        self.decided = max(self.decided, k + 1)
+        return missed
+
+    # --- summaries -------------------------------------------------------------------------
+
+    def summary(self, first: int = 0, last: int | None = None) -> LoopSummary:
+        """Totals over closed ticks [first, last) (default: all that were closed)."""
+        n = self.decided if last is None else min(last, self.decided)
+        first = max(0, min(first, n))
+        pub = np.asarray(self.published[first:n], dtype=np.int64)
+        ans = np.asarray(self.answered[first:n], dtype=np.int64)
+        due = np.asarray(self.due[first:n], dtype=np.int64)
+        missed = np.asarray(self.missed[first:n], dtype=bool)
+        ok = (pub > 0) & (ans > 0)
+        lat = (ans[ok] - pub[ok]) / 1e3
+        in_stall = np.zeros(missed.shape, dtype=bool)
+        if self.stalls and missed.any():
+            starts = np.array([s for s, _ in self.stalls], dtype=np.int64)
+            ends = np.array([e for _, e in self.stalls], dtype=np.int64)
+            window_end = due + self.period_ns
+            for i in np.nonzero(missed)[0]:
+                in_stall[i] = bool(np.any((starts < window_end[i]) & (ends > due[i])))
+        stall_time = sum(e - s for s, e in self.stalls) * 1e-9
+        return LoopSummary(
+            ticks=int(missed.size),
+            answered=int(np.count_nonzero(ans)),
+            misses=int(np.count_nonzero(missed)),
+            misses_in_stalls=int(np.count_nonzero(missed & in_stall)),
+            skipped=int(np.count_nonzero(pub == 0)),
+            stalls=len(self.stalls),
+            stall_time_s=stall_time,
+            latency_p50_us=float(np.percentile(lat, 50)) if lat.size else float('nan'),
+            latency_p99_us=float(np.percentile(lat, 99)) if lat.size else float('nan'),
+            latency_max_us=float(lat.max()) if lat.size else float('nan'),
+        )

@@ -1,0 +1,589 @@
+"""``plant`` node: the simulated 6-UPS and the clock of the whole graph.
+
+Every tick k (t_k = k / timing.rate) it publishes ``/clock``, ``legs/joint_states`` (measured leg
+lengths m, rates m/s, applied forces N; names leg_1..leg_6; stamp t_k) and
+``platform/pose_truth``; it subscribes ``legs/effort_command`` (the controller's forces, stamped
+with the measurement they answer) and integrates [t_k, t_k+1] with the command answering tick k
+as soon as it arrives. ``/diagnostics`` carries the rate, loop latency (p50/p99/max), deadline
+misses (in total and outside VM stalls); ``visualization/markers`` shows the machine.
+
+Timing (``timing.mode``):
+- ``realtime``: ticks on a wall-clock grid (sleep until ``timing.busy_wait`` before the tick, then
+  busy-wait, polling the executor). A command missing when tick k+1 is due is a deadline miss; the
+  plant then holds the last command (zero-order hold). Ticks the plant itself overslept are
+  simulated (held command) but not published, and counted as misses.
+- ``lockstep``: tick k+1 is published right after the command answering tick k arrives; after
+  ``timing.lockstep_timeout`` (wall) without it the tick is a miss and the last command is held.
+  Deterministic: the same run twice gives the same decoded log.
+Both start with a handshake: tick 0 is republished until it is answered (the graph is up).
+
+Safety: commands that stop for ``command_timeout`` (sim time) engage the brake (the legs are
+locked); a new valid command releases it. A command with wrong names/sizes, NaN, or a stamp that
+is no tick is rejected with a diagnostic and the previous command is held.
+
+Recording (``recording.enabled``): every topic of the namespace plus ``/clock`` and
+``/diagnostics`` into ``runs/<stamp>.mcap`` (``hexapod_sim.nodes.recording``); the plant's own
+streams are handed to the recorder without a DDS round trip. Finalised on SIGINT/SIGTERM and at
+the end of ``timing.duration``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rclpy.node import Node
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.nodes.common import (
+    COMMAND_QOS,
+    LOOP_PUB_QOS,
+    LOOP_SUB_QOS,
+    ConfigError,
+    declare,
+    declare_robot,
+    run_node,
+)
+from hexapod_kinematics.rotations import euler_zxz_to_matrix
+from hexapod_sim import conversions as sc
+from hexapod_sim.loop_stats import LoopStats
+from hexapod_sim.plant import INTEGRATORS, PlantConfig, PlantSimulator
+from hexapod_sim.sensors import SensorConfig
+
+pc = time.perf_counter_ns
+thread_cpu = time.thread_time_ns
+MODES = ('realtime', 'lockstep')
+
+
+class PlantNode(Node):
+    """Thin shell over ``PlantSimulator``; owns the timing loop (``run``)."""
+
+    def __init__(self, **kwargs):
+        super().__init__('plant', **kwargs)
+        preset = declare_robot(self)
+        self.preset = preset
+        self.mode = declare(self, 'timing.mode', 'lockstep', f'one of {MODES}')
+        if self.mode not in MODES:
+            raise ConfigError(f'timing.mode must be one of {MODES}, got {self.mode!r}')
+        rate = declare(self, 'timing.rate', 1000.0, 'tick rate, Hz', 1.0, 100000.0)
+        self.period_ns = round(1e9 / rate)
+        self.duration_ns = round(
+            1e9
+            * declare(
+                self,
+                'timing.duration',
+                0.0,
+                'simulated time to run, s (0: until stopped)',
+                0.0,
+                1e7,
+            )
+        )
+        self.lockstep_timeout_ns = round(
+            1e9
+            * declare(
+                self,
+                'timing.lockstep_timeout',
+                0.5,
+                'lockstep: wall time to wait for a command before holding, s',
+                1e-4,
+                60.0,
+            )
+        )
+        self.busy_wait_ns = round(
+            1e9
+            * declare(
+                self,
+                'timing.busy_wait',
+                1e-3,
+                'realtime: busy-wait this long before each tick (sleep before), s',
+                0.0,
+                1.0,
+            )
+        )
+        self.start_timeout_ns = round(
+            1e9
+            * declare(
+                self,
+                'timing.start_timeout',
+                120.0,
+                'wall time to wait for the first command before starting anyway, s',
+                0.0,
+                1e5,
+            )
+        )
+        self.command_timeout_ns = round(
+            1e9
+            * declare(
+                self,
+                'command_timeout',
+                0.05,
+                'no command for this long (sim) engages the brake, s',
+                1e-4,
+                60.0,
+            )
+        )
+        p0 = declare(
+            self,
+            'initial_position',
+            preset.geometry.home_position.tolist(),
+            'initial position of the platform origin C, m, base frame',
+        )
+        zxz = declare(
+            self,
+            'initial_orientation_zxz',
+            [0.0, 0.0, 0.0],
+            "initial orientation, the book's z-x-z Euler angles (psi, theta, phi), rad",
+        )
+        actuator = preset.actuator
+        sensors = SensorConfig(
+            length_resolution=declare(
+                self,
+                'sensors.length_resolution',
+                0.0,
+                'leg-length encoder quantum, m (0: ideal)',
+                0.0,
+                1.0,
+            ),
+            length_noise_std=declare(
+                self,
+                'sensors.length_noise_std',
+                0.0,
+                'leg-length noise standard deviation, m',
+                0.0,
+                1.0,
+            ),
+            rate_noise_std=declare(
+                self,
+                'sensors.rate_noise_std',
+                0.0,
+                'leg-rate noise standard deviation, m/s',
+                0.0,
+                10.0,
+            ),
+            force_noise_std=declare(
+                self,
+                'sensors.force_noise_std',
+                0.0,
+                'leg-force noise standard deviation, N',
+                0.0,
+                1e4,
+            ),
+            seed=declare(self, 'sensors.seed', 0, 'noise seed', 0, 2**31 - 1),
+        )
+        try:
+            config = PlantConfig(
+                dt=self.period_ns * 1e-9,
+                integrator=declare(
+                    self, 'integrator', 'semi_implicit_euler', f'one of {INTEGRATORS}'
+                ),
+                force_max=declare(
+                    self,
+                    'actuator.force_max',
+                    float(actuator.get('force_max', 1e6)),
+                    'force saturation of every leg, N',
+                    0.0,
+                    1e9,
+                ),
+                viscous_friction=declare(
+                    self,
+                    'actuator.viscous_friction',
+                    float(actuator.get('viscous_friction', 0.0)),
+                    'viscous friction of every leg, N s/m',
+                    0.0,
+                    1e9,
+                ),
+                coulomb_friction=declare(
+                    self,
+                    'actuator.coulomb_friction',
+                    float(actuator.get('coulomb_friction', 0.0)),
+                    'Coulomb friction of every leg, N',
+                    0.0,
+                    1e9,
+                ),
+                sensors=sensors,
+                payload=preset.payload.with_mass(
+                    declare(
+                        self,
+                        'payload.mass',
+                        float(preset.payload.mass),
+                        'true payload mass carried by the platform, kg',
+                        0.0,
+                        1e5,
+                    ),
+                    declare(
+                        self,
+                        'payload.com',
+                        [float(x) for x in preset.payload.com],
+                        'true payload centre of mass, platform frame, m',
+                    ),
+                ),
+            )
+            self.sim = PlantSimulator(preset, config)
+            self.sim.reset(np.asarray(p0, dtype=float), euler_zxz_to_matrix(*zxz))
+        except ValueError as exc:
+            raise ConfigError(f'plant: {exc}') from None
+        self.diag_period_ns = round(
+            1e9
+            * declare(
+                self, 'diagnostics_period', 0.5, 'period of /diagnostics, s (sim)', 0.01, 60.0
+            )
+        )
+        self.markers_period_ns = round(
+            1e9
+            * declare(
+                self,
+                'markers_period',
+                0.05,
+                'period of visualization/markers, s (sim; 0: off)',
+                0.0,
+                60.0,
+            )
+        )
+        self.summary_path = declare(
+            self, 'summary_path', '', 'write the loop statistics of the run to this JSON file'
+        )
+
+        self.stats = LoopStats(self.period_ns)
+        self.command = self.sim.applied_forces.copy()
+        self.command_tick = -1
+        self.last_command_stamp = 0
+        self.k_pub = -1
+        self.k_ready = 0  # the state for this tick is integrated
+        self.rejected = 0
+        self.last_rejection = ''
+        self.next_diag_ns = 0
+        self.next_markers_ns = 0
+        self.finished = False
+        self.running = False  # False during the start handshake
+        self.handshake_answer_ns = 0  # the latest answer to tick 0 during the handshake
+        self._closed = False
+
+        self.clock_msg = Clock()
+        self.js_msg = cv.joint_state(0)
+        self.truth_msg = PoseStamped()
+        self.clock_pub = self.create_publisher(Clock, '/clock', LOOP_PUB_QOS)
+        self.js_pub = self.create_publisher(JointState, 'legs/joint_states', LOOP_PUB_QOS)
+        self.truth_pub = self.create_publisher(PoseStamped, 'platform/pose_truth', LOOP_PUB_QOS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
+        self.markers_pub = self.create_publisher(MarkerArray, 'visualization/markers', COMMAND_QOS)
+        self.markers = sc.MarkerBuilder(
+            preset.geometry.base_points,
+            preset.geometry.platform_points,
+            float(preset.limits.get('leg_radius', 0.01)),
+            float(np.min(preset.geometry.leg_length_min)) * 0.5,
+        )
+        self.create_subscription(JointState, 'legs/effort_command', self.on_command, LOOP_SUB_QOS)
+
+        self.recorder = None
+        if declare(self, 'recording.enabled', True, 'record the graph to an MCAP file'):
+            self.recorder = self._make_recorder(
+                declare(
+                    self, 'recording.path', '', 'MCAP file (empty: <directory>/<UTC stamp>.mcap)'
+                ),
+                declare(self, 'recording.directory', 'runs', 'directory of the default log path'),
+                declare(self, 'recording.compression', 'zstd', "'zstd', 'lz4' or 'none'"),
+            )
+
+    def _make_recorder(self, path: str, directory: str, compression: str):
+        from hexapod_sim.mcap_log import LogWriter, default_log_path
+        from hexapod_sim.nodes.recording import TopicRecorder
+
+        target = Path(path) if path else default_log_path(directory)
+        writer = LogWriter(target, compression=compression)
+        self.log_path = target
+        self.get_logger().info(f'recording to {target}')
+        return TopicRecorder(
+            self,
+            writer,
+            namespace=self.get_namespace().strip('/') or None,
+            clock=lambda: self.sim_time_ns,
+            own=(self.clock_pub, self.js_pub, self.truth_pub, self.diag_pub, self.markers_pub),
+        )
+
+    @property
+    def sim_time_ns(self) -> int:
+        return max(self.k_pub, 0) * self.period_ns
+
+    # --- publishing a tick ------------------------------------------------------------------
+
+    def _send(self, publisher, msg) -> None:
+        if self.recorder is None:
+            publisher.publish(msg)
+            return
+        data = serialize_message(msg)
+        publisher.publish(data)
+        self.recorder.record_own(publisher, data=data)
+
+    def _publish_tick(self, k: int, due_ns: int) -> None:
+        t_ns = k * self.period_ns
+        self.k_pub = k
+        silent = t_ns - self.last_command_stamp
+        if (
+            silent > self.command_timeout_ns
+            and self.command_tick >= 0
+            and not self.sim.brake_engaged
+        ):
+            self.get_logger().error(f'no command for {silent * 1e-9:.3f} s: brake engaged')
+            self.sim.set_brake(True)
+        lengths, rates, forces = self.sim.measure()
+        self._send(self.clock_pub, sc.clock(t_ns, self.clock_msg))
+        cv.joint_state(t_ns, lengths, rates, forces, out=self.js_msg)
+        t_pub = pc()
+        self._send(self.js_pub, self.js_msg)
+        self.stats.tick(k, due_ns or t_pub, t_pub)
+        cv.pose_stamped(self.sim.position, self.sim.rotation, t_ns, out=self.truth_msg)
+        self._send(self.truth_pub, self.truth_msg)
+        if self.markers_period_ns and t_ns >= self.next_markers_ns:
+            self.next_markers_ns = t_ns + self.markers_period_ns
+            self._send(
+                self.markers_pub, self.markers.update(t_ns, self.sim.position, self.sim.rotation)
+            )
+        if self.duration_ns and t_ns >= self.duration_ns:
+            self.finished = True
+
+    def _step(self, k: int, command: np.ndarray) -> None:
+        """Integrate [t_k, t_k+1] with ``command``; the state of tick k+1 is then ready."""
+        self.sim.step(command)
+        self.k_ready = k + 1
+
+    # --- commands ---------------------------------------------------------------------------
+
+    def on_command(self, msg: JointState) -> None:
+        t_rcv = pc()
+        try:
+            stamp, effort = sc.effort_command_from_msg(msg)
+        except cv.MessageError as exc:
+            self._reject(f'bad command: {exc}')
+            return
+        k, rem = divmod(stamp, self.period_ns)
+        if rem:
+            self._reject(f'command stamp {stamp} ns is not on a tick')
+            return
+        if k > self.k_pub:
+            self._reject(f'command for tick {k} from the future (last published {self.k_pub})')
+            return
+        if not self.running and k == 0:
+            self.handshake_answer_ns = t_rcv
+        first = self.stats.answer(k, t_rcv)
+        if k > self.command_tick:
+            self.command[:] = effort
+            self.command_tick = k
+            self.last_command_stamp = stamp
+            if self.sim.brake_engaged:
+                self.get_logger().info('commands resumed: brake released')
+                self.sim.set_brake(False)
+        if first and k == self.k_pub and self.k_ready == k and self.running:
+            self._step(k, effort)
+            if self.mode == 'lockstep' and not self.finished:
+                self.stats.close_tick(k, None)
+                self._publish_tick(k + 1, 0)
+
+    def _reject(self, reason: str) -> None:
+        self.rejected += 1
+        self.last_rejection = reason
+        self.get_logger().warning(
+            f'{reason}; holding the previous command', throttle_duration_sec=1.0
+        )
+
+    # --- the loop ---------------------------------------------------------------------------
+
+    def run(self, executor) -> None:
+        """Drive time until ``timing.duration`` or shutdown (called by run_node / bringup)."""
+        try:
+            if self._handshake(executor):
+                if self.mode == 'lockstep':
+                    self._run_lockstep(executor)
+                else:
+                    self._run_realtime(executor)
+                self._drain(executor)
+        finally:
+            self.close()
+
+    def _drain(self, executor, wall_s: float = 0.5) -> None:
+        """At the end of the run, let the last tick's answer arrive (so the log is complete)."""
+        k = self.k_pub
+        deadline = pc() + int(wall_s * 1e9)
+        while rclpy.ok(context=self.context) and pc() < deadline:
+            if k < len(self.stats.answered) and self.stats.answered[k]:
+                break
+            executor.spin_once(timeout_sec=0.01)
+        executor.spin_once(timeout_sec=0.0)
+
+    def _handshake(self, executor) -> bool:
+        """Publish tick 0 until the loop answers it (every node is up), or the start timeout.
+
+        With recording on, the answer only counts once the recorder has subscribed to every topic
+        that has a publisher and each subscription is matched, so the log starts complete.
+        """
+        deadline = pc() + self.start_timeout_ns
+        next_send = 0
+        ready_since = 0  # the first tick-0 publication made while the recorder was ready
+        while rclpy.ok(context=self.context):
+            now = pc()
+            if now >= deadline:
+                self.get_logger().warning(
+                    'no command for tick 0: starting without the loop closed'
+                )
+                break
+            ready = self.recorder is None or (
+                not self.recorder.discover() and self.recorder.matched()
+            )
+            if not ready:
+                ready_since = 0
+            elif ready_since and self.handshake_answer_ns > ready_since:
+                break
+            if now >= next_send:
+                self._publish_tick(0, 0)
+                if ready and not ready_since:
+                    ready_since = pc()
+                next_send = now + 100_000_000
+            executor.spin_once(timeout_sec=0.01)
+        else:
+            return False
+        self.running = True
+        self._step(0, self.command)
+        self.get_logger().info(f'loop closed: running {self.mode} at {1e9 / self.period_ns:g} Hz')
+        return True
+
+    def _run_lockstep(self, executor) -> None:
+        if not self.finished and self.k_pub == 0:
+            self.stats.close_tick(0, None)
+            self._publish_tick(1, 0)
+        while rclpy.ok(context=self.context) and not self.finished:
+            executor.spin_once(timeout_sec=0.002)
+            k = self.k_pub
+            self.stats.loop(pc(), thread_cpu())
+            if self.k_ready <= k and pc() - self.stats.published[k] > self.lockstep_timeout_ns:
+                self.stats.close_tick(k, None)
+                self._step(k, self.command)
+                self._publish_tick(k + 1, 0)
+            self._periodic()
+        # The last published tick is not decided: the run ended before its answer was due.
+
+    def _run_realtime(self, executor) -> None:
+        P = self.period_ns
+        origin = pc()  # tick 1 is due one period from now
+        k = 1
+        busy = self.busy_wait_ns
+        while rclpy.ok(context=self.context) and not self.finished:
+            now = pc()
+            self.stats.loop(now, thread_cpu())
+            due = origin + k * P
+            rem = due - now
+            if rem > busy:
+                executor.spin_once(timeout_sec=(rem - busy) * 1e-9)
+                continue
+            if rem > 0:
+                executor.spin_once(timeout_sec=0.0)
+                continue
+            late = -rem // P
+            for _ in range(late):  # overslept: simulate the lost ticks, do not publish them
+                self._close_realtime(k - 1, due - late * P)
+                self.stats.tick(k, due, 0)
+                self._step(k, self.command)
+                k += 1
+            self._close_realtime(k - 1, origin + k * P)
+            self._publish_tick(k, origin + k * P)
+            k += 1
+            self._periodic()
+
+    def _close_realtime(self, k: int, deadline_ns: int | None) -> None:
+        """Decide tick k at the deadline (tick k+1 due); integrate it if its command never came."""
+        if k < 0 or k >= len(self.stats.missed):
+            return
+        self.stats.close_tick(k, deadline_ns)
+        if self.k_ready <= k:
+            self._step(k, self.command)
+
+    def _periodic(self) -> None:
+        t_ns = self.sim_time_ns
+        if t_ns >= self.next_diag_ns:
+            self.next_diag_ns = t_ns + self.diag_period_ns
+            self._send(self.diag_pub, sc.diagnostic_array(t_ns, [self._status(t_ns)]))
+
+    def _status(self, t_ns: int, final: bool = False) -> DiagnosticStatus:
+        n = self.stats.decided
+        window = max(1, round(self.diag_period_ns / self.period_ns))
+        total = self.stats.summary()
+        s = total if final else self.stats.summary(max(0, n - window), n)
+        level = 'OK'
+        message = f'{self.mode}: {total.ticks} ticks, {total.misses} misses'
+        if self.sim.brake_engaged:
+            level, message = 'WARN', 'brake engaged: no commands'
+        out_of_range = self.sim.leg_lengths_out_of_range()
+        if np.any(out_of_range):
+            level, message = 'ERROR', f'legs out of stroke: {np.nonzero(out_of_range)[0] + 1}'
+        return cv.diagnostic_status(
+            'plant',
+            level,
+            message,
+            {
+                'mode': self.mode,
+                'sim_time': t_ns * 1e-9,
+                'ticks': total.ticks,
+                'deadline_misses': total.misses,
+                'misses_outside_stalls': total.misses_outside_stalls,
+                'misses_in_stalls': total.misses_in_stalls,
+                'skipped_ticks': total.skipped,
+                'vm_stalls': total.stalls,
+                'latency_p50_us': total.latency_p50_us,
+                'latency_p99_us': total.latency_p99_us,
+                'latency_max_us': total.latency_max_us,
+                'window_latency_p50_us': s.latency_p50_us,
+                'window_latency_p99_us': s.latency_p99_us,
+                'window_misses': s.misses,
+                'rate_hz': 1e9 / self.period_ns,
+                'brake': self.sim.brake_engaged,
+                'closure_error': self.sim.closure_error(),
+                'rejected_commands': self.rejected,
+                'last_rejection': self.last_rejection,
+            },
+        )
+
+    def close(self) -> None:
+        """Final statistics, the last /diagnostics, and the recorder finalised (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        t_ns = self.sim_time_ns
+        if self.stats.decided:
+            final = sc.diagnostic_array(t_ns, [self._status(t_ns, final=True)])
+            if rclpy.ok(context=self.context):
+                self._send(self.diag_pub, final)
+            elif self.recorder is not None:  # after SIGINT: not published, but in the log
+                self.recorder.record_own(self.diag_pub, data=serialize_message(final))
+            summary = self.stats.summary().as_dict()
+            summary.update(
+                mode=self.mode,
+                rate_hz=1e9 / self.period_ns,
+                sim_time_s=t_ns * 1e-9,
+                rejected_commands=self.rejected,
+            )
+            self.get_logger().info(
+                'loop: '
+                + json.dumps(
+                    {k: (round(v, 3) if isinstance(v, float) else v) for k, v in summary.items()}
+                )
+            )
+            if self.summary_path:
+                Path(self.summary_path).write_text(json.dumps(summary, indent=1, default=float))
+        if self.recorder is not None:
+            self.recorder.close()
+            self.get_logger().info(f'log finalised: {self.log_path}')
+
+
+def main(args=None) -> int:
+    return run_node(PlantNode, args)
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,460 @@
+"""The ROS side of MCAP logs: a recorder a node embeds, a standalone ``recorder`` node, and the
+rclpy helpers the logs need (message classes from type names, QoS <-> rosbag2 dicts, decoding
+recorded messages into real rclpy objects).
+
+``TopicRecorder`` records without decoding: ``raw=True`` subscriptions hand it CDR bytes that go
+straight into :class:`hexapod_sim.mcap_log.LogWriter`. It finds topics by graph introspection
+(``get_topic_names_and_types`` every ``discovery_period`` s), so topics that appear later are
+recorded too, and subscribes to each with a QoS its publishers can match (rosbag2's
+``adapt_request_to_offers``: reliable if every publisher is, transient-local if every publisher
+is, so latched topics such as ``guard/state`` deliver their last sample; a deep keep-last history
+so nothing is dropped). It records the publishers' offered QoS and type hash as channel metadata.
+
+Timestamps (decided here, documented in the log's ``custom_data``):
+
+- ``log_time``: the recorder's clock when the message was received (or, for ``record_own``, when
+  it was handed over). By default the node's ROS clock, i.e. sim time under ``use_sim_time``,
+  which is what rosbag2 records; the plant passes its own simulated clock, so a lockstep log is in
+  sim time.
+- ``publish_time``: for types whose first field is a ``std_msgs/Header`` (or a
+  ``builtin_interfaces/Time``, e.g. ``/clock``) the stamp read from the CDR bytes (8 bytes, no
+  decoding); otherwise equal to ``log_time``. (The DDS source timestamp would need message-info
+  callbacks, which the 7.1.6 ``EventsExecutor`` rejects with a SystemError.)
+
+The owner finalises the file with :meth:`TopicRecorder.close` from its shutdown path (rclpy turns
+SIGINT/SIGTERM into ``ExternalShutdownException``, ``run_node`` then calls ``node.close()``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
+from rclpy.serialization import deserialize_message, serialize_message
+
+from hexapod_sim import msgdefs
+from hexapod_sim.mcap_log import (
+    DURATION_INFINITE_NS,
+    LogMessage,
+    LogWriter,
+    cdr_stamp_ns,
+    default_log_path,
+    qos_profile,
+    starts_with_stamp,
+)
+
+DEFAULT_EXTRA_TOPICS = ('/clock', '/diagnostics')
+# Never recorded unless asked for by name: per-node infrastructure topics.
+INFRASTRUCTURE_TOPICS = frozenset(('/rosout', '/parameter_events'))
+
+
+# --- message classes and decoding -------------------------------------------------------------
+
+
+@functools.cache
+def message_class(type_name: str) -> type:
+    """``'geometry_msgs/msg/PoseStamped'`` -> the rclpy class (what
+    ``rosidl_runtime_py.utilities.get_message`` does; that package is not on PyPI)."""
+    pkg, ns, name = msgdefs.split_type_name(type_name)
+    try:
+        return getattr(importlib.import_module(f'{pkg}.{ns}'), name)
+    except (ImportError, AttributeError) as exc:
+        raise msgdefs.MessageDefinitionError(
+            f'message type {type_name!r} is not importable ({exc})'
+        ) from None
+
+
+def deserialize(message: LogMessage) -> Any:
+    """A recorded message as a real rclpy message object (``rclpy.serialization``)."""
+    return deserialize_message(message.data, message_class(message.type_name))
+
+
+def type_name_of(msg_class: type) -> str:
+    """``geometry_msgs.msg.PoseStamped`` -> ``'geometry_msgs/msg/PoseStamped'``."""
+    pkg, ns = msg_class.__module__.split('.')[:2]
+    return f'{pkg}/{ns}/{msg_class.__name__}'
+
+
+# --- QoS --------------------------------------------------------------------------------------
+
+_HISTORY = {
+    HistoryPolicy.SYSTEM_DEFAULT: 'system_default',
+    HistoryPolicy.KEEP_LAST: 'keep_last',
+    HistoryPolicy.KEEP_ALL: 'keep_all',
+    HistoryPolicy.UNKNOWN: 'unknown',
+}
+_RELIABILITY = {
+    ReliabilityPolicy.SYSTEM_DEFAULT: 'system_default',
+    ReliabilityPolicy.RELIABLE: 'reliable',
+    ReliabilityPolicy.BEST_EFFORT: 'best_effort',
+    ReliabilityPolicy.UNKNOWN: 'unknown',
+    ReliabilityPolicy.BEST_AVAILABLE: 'best_available',
+}
+_DURABILITY = {
+    DurabilityPolicy.SYSTEM_DEFAULT: 'system_default',
+    DurabilityPolicy.TRANSIENT_LOCAL: 'transient_local',
+    DurabilityPolicy.VOLATILE: 'volatile',
+    DurabilityPolicy.UNKNOWN: 'unknown',
+    DurabilityPolicy.BEST_AVAILABLE: 'best_available',
+}
+_LIVELINESS = {
+    LivelinessPolicy.SYSTEM_DEFAULT: 'system_default',
+    LivelinessPolicy.AUTOMATIC: 'automatic',
+    LivelinessPolicy.MANUAL_BY_TOPIC: 'manual_by_topic',
+    LivelinessPolicy.UNKNOWN: 'unknown',
+    LivelinessPolicy.BEST_AVAILABLE: 'best_available',
+}
+
+
+def qos_to_dict(profile: QoSProfile) -> dict[str, Any]:
+    """An rclpy QoSProfile as the rosbag2 (Jazzy) QoS dict of :func:`mcap_log.qos_profile`."""
+    return qos_profile(
+        history=_HISTORY.get(profile.history, 'unknown'),
+        depth=profile.depth,
+        reliability=_RELIABILITY.get(profile.reliability, 'unknown'),
+        durability=_DURABILITY.get(profile.durability, 'unknown'),
+        deadline_ns=profile.deadline.nanoseconds,
+        lifespan_ns=profile.lifespan.nanoseconds,
+        liveliness=_LIVELINESS.get(profile.liveliness, 'unknown'),
+        liveliness_lease_duration_ns=profile.liveliness_lease_duration.nanoseconds,
+        avoid_ros_namespace_conventions=profile.avoid_ros_namespace_conventions,
+    )
+
+
+def _duration(d: dict | None) -> Duration:
+    if not d:
+        return Duration()
+    ns = int(d.get('sec', 0)) * 1_000_000_000 + int(d.get('nsec', 0))
+    return Duration(nanoseconds=min(ns, DURATION_INFINITE_NS))
+
+
+def replay_qos(profiles: Sequence[dict[str, Any]], min_depth: int = 100) -> QoSProfile:
+    """The publisher QoS that re-offers what the recorded publishers offered.
+
+    Reliability and durability come from the recorded profiles (reliable / transient-local only if
+    every recorded publisher offered it, as rosbag2's ``adapt_offer_to_recorded_offers``); history
+    is keep-last, ``min_depth`` deep for volatile topics (so a reliable subscriber keeps up) and
+    the recorded depth for transient-local ones (a late joiner gets what the original publisher
+    latched). No profiles: reliable, volatile.
+    """
+    profiles = list(profiles)
+    reliable = all(p.get('reliability') != 'best_effort' for p in profiles)
+    latched = bool(profiles) and all(p.get('durability') == 'transient_local' for p in profiles)
+    depths = [int(p.get('depth', 0)) for p in profiles if p.get('history') == 'keep_last']
+    if latched:
+        depth = max(depths, default=1) or 1
+    else:
+        depth = max([min_depth, *depths])
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+def recording_qos(publisher_profiles: Sequence[QoSProfile], depth: int = 1000) -> QoSProfile:
+    """Subscription QoS that matches every publisher (rosbag2 ``adapt_request_to_offers``):
+    reliable only if all publishers are reliable, transient-local only if all are; keep-last
+    ``depth`` so a burst is not dropped before the executor takes it."""
+    pubs = list(publisher_profiles)
+    reliable = bool(pubs) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
+    latched = bool(pubs) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
+    )
+
+
+# --- the recorder -------------------------------------------------------------------------------
+
+
+class TopicRecorder:
+    """Records a node's view of the graph into a :class:`LogWriter`.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The owner; subscriptions and the discovery timer live on it (and on its executor).
+    writer : LogWriter
+        The log; :meth:`close` finishes it.
+    namespace : str or None
+        Record every topic under ``/<namespace>/`` (default ``hexapod``); None: every topic.
+    extra_topics : iterable of str
+        Fully qualified topics recorded as well (default ``/clock``, ``/diagnostics``).
+    depth : int
+        Keep-last depth of the recording subscriptions.
+    qos : QoSProfile, optional
+        One subscription QoS for every topic instead of the one adapted to each topic's
+        publishers (:func:`recording_qos`).
+    discovery_period : float
+        Seconds between graph scans (also when the writer's open chunk is checked for age).
+    clock : callable returning int ns, optional
+        The log-time clock; default the node's ROS time (sim time under ``use_sim_time``).
+    exclude : iterable of str
+        Fully qualified topics never recorded.
+    own : iterable of Publisher
+        The node's own publishers whose messages it hands over with :meth:`record_own`;
+        declared before the first graph scan, so they are never also subscribed over DDS.
+    """
+
+    def __init__(
+        self,
+        node: Node,
+        writer: LogWriter,
+        namespace: str | None = 'hexapod',
+        extra_topics: Iterable[str] = DEFAULT_EXTRA_TOPICS,
+        *,
+        depth: int = 1000,
+        qos: QoSProfile | None = None,
+        discovery_period: float = 0.5,
+        clock: Callable[[], int] | None = None,
+        exclude: Iterable[str] = (),
+        own: Iterable[Publisher] = (),
+    ):
+        self.node = node
+        self.writer = writer
+        ns = (namespace or '').strip('/')
+        self.prefix = f'/{ns}/' if ns else '/'
+        self.extra_topics = frozenset(extra_topics)
+        self.exclude = frozenset(exclude)
+        self.depth = int(depth)
+        self.qos = qos
+        self._fixed_clock = clock
+        self._now = clock if clock is not None else self._ros_clock()
+        self._subscriptions: dict[str, Any] = {}
+        self._own: dict[Any, tuple[int, bool]] = {}  # topic/publisher -> (channel, stamped)
+        self._skipped: set[str] = set()
+        self._closed = False
+        for publisher in own:
+            self.add_own(publisher)
+        self._timer = node.create_timer(discovery_period, self._tick)
+        self.discover()
+
+    @property
+    def topics(self) -> list[str]:
+        """Topics being recorded (subscribed or own)."""
+        own = [self.writer.channel_topic(c) for c, _ in self._own.values()]
+        return sorted(set(self._subscriptions) | set(own))
+
+    def _wanted(self, topic: str) -> bool:
+        if topic in self.exclude or topic in self._subscriptions:
+            return False
+        if topic in self.extra_topics:
+            return True
+        return topic.startswith(self.prefix) and topic not in INFRASTRUCTURE_TOPICS
+
+    def _ros_clock(self) -> Callable[[], int]:
+        """The node's ROS time: its clock under ``use_sim_time``, else the system clock, which
+        is what ROS time is then (``time.time_ns``: 0.1 µs a call against 3.5-7 µs for
+        ``Clock.now()``; re-checked every discovery tick)."""
+        if self.node.get_parameter('use_sim_time').value:
+            ros_clock = self.node.get_clock()
+            return lambda: ros_clock.now().nanoseconds
+        return time.time_ns
+
+    def _tick(self) -> None:
+        if self._closed:
+            return
+        if self._fixed_clock is None:
+            self._now = self._ros_clock()
+        self.discover()
+        self.writer.flush_if_due()
+
+    def discover(self) -> list[str]:
+        """Subscribe to every wanted topic that has a publisher now; return the new ones."""
+        if self._closed:
+            return []
+        own_topics = {self.writer.channel_topic(c) for c, _ in self._own.values()}
+        new = []
+        for topic, types in self.node.get_topic_names_and_types():
+            if not self._wanted(topic) or topic in own_topics or topic in self._skipped:
+                continue
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if not infos:  # only subscribers so far: wait for a publisher's QoS
+                continue
+            if len(types) != 1:
+                self._skip(topic, f'has several types {types}')
+                continue
+            type_name = types[0]
+            try:
+                cls = message_class(type_name)
+                type_hash = str(infos[0].topic_type_hash) or None
+                cid = self.writer.add_channel(
+                    topic,
+                    type_name,
+                    [qos_to_dict(i.qos_profile) for i in infos],
+                    type_hash=type_hash if type_hash and type_hash.startswith('RIHS') else None,
+                )
+            except (msgdefs.MessageDefinitionError, ValueError) as exc:
+                self._skip(topic, str(exc))
+                continue
+            stamped = starts_with_stamp(self.writer.definition(type_name))
+            callback = functools.partial(
+                self._on_stamped if stamped else self._on_message, self.writer.write, cid
+            )
+            qos = self.qos or recording_qos([i.qos_profile for i in infos], self.depth)
+            self._subscriptions[topic] = self.node.create_subscription(
+                cls, topic, callback, qos, raw=True
+            )
+            new.append(topic)
+        return new
+
+    def matched(self) -> bool:
+        """True when every recording subscription is matched with a publisher (so nothing sent
+        from now on is lost to discovery)."""
+        return all(sub.get_publisher_count() > 0 for sub in self._subscriptions.values())
+
+    def _skip(self, topic: str, why: str) -> None:
+        self._skipped.add(topic)
+        self.node.get_logger().warning(f'recorder: not recording {topic}: {why}')
+
+    # The two hot-path callbacks: CDR bytes in, one write, nothing decoded.
+    def _on_message(self, write, cid: int, data: bytes) -> None:
+        t = self._now()
+        write(cid, t, data, t)
+
+    def _on_stamped(self, write, cid: int, data: bytes) -> None:
+        write(cid, self._now(), data, cdr_stamp_ns(data))
+
+    def record_own(
+        self,
+        topic: str | Publisher,
+        msg_class: type | None = None,
+        data: Any = None,
+        *,
+        log_time_ns: int | None = None,
+        qos: QoSProfile | None = None,
+    ) -> None:
+        """Record a message the node itself publishes, without a DDS round trip.
+
+        ``topic``: the Publisher (its name, type and QoS are used) or a topic name (relative names
+        are resolved in the node's namespace; then give ``msg_class`` and optionally ``qos``).
+        ``data``: the message or, cheapest, its CDR bytes: serialise once with
+        ``serialize_message``, then ``publisher.publish(data)`` and
+        ``record_own(publisher, data=data)``.
+        Any DDS subscription the recorder holds on that topic is dropped, so nothing is recorded
+        twice.
+        """
+        if self._closed:
+            return
+        entry = self._own.get(topic)
+        if entry is None:
+            entry = self.add_own(topic, msg_class, qos)
+        cid, stamped = entry
+        if not isinstance(data, bytes):
+            data = serialize_message(data)
+        t = self._now() if log_time_ns is None else log_time_ns
+        self.writer.write(cid, t, data, cdr_stamp_ns(data) if stamped else t)
+
+    def add_own(
+        self, topic: str | Publisher, msg_class: type | None = None, qos: QoSProfile | None = None
+    ) -> tuple[int, bool]:
+        """Declare an own topic (else the first ``record_own`` does it) and drop any DDS
+        subscription the recorder holds on it; if the graph scan got there first, the channel
+        keeps the QoS it recorded then. Returns (channel id, stamped)."""
+        if topic in self._own:
+            return self._own[topic]
+        if isinstance(topic, Publisher):
+            name, msg_class, qos = topic.topic_name, topic.msg_type, topic.qos_profile
+        else:
+            if msg_class is None:
+                raise ValueError(f'record_own({topic!r}): give msg_class with a topic name')
+            name = self.node.resolve_topic_name(topic)
+        type_name = type_name_of(msg_class)
+        profiles = [qos_to_dict(qos)] if qos is not None else []
+        cid = self.writer.add_channel(name, type_name, profiles)
+        sub = self._subscriptions.pop(name, None)
+        if sub is not None:
+            self.node.destroy_subscription(sub)
+        entry = (cid, starts_with_stamp(self.writer.definition(type_name)))
+        self._own[topic] = entry
+        return entry
+
+    def close(self) -> None:
+        """Stop recording and finish the log (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:  # the node or its context may already be gone at shutdown: finish the file anyway
+            self._timer.cancel()
+            self.node.destroy_timer(self._timer)
+            for sub in self._subscriptions.values():
+                self.node.destroy_subscription(sub)
+        except Exception as exc:
+            print(f'recorder: while unsubscribing: {exc!r}', file=sys.stderr)
+        finally:
+            self._subscriptions.clear()
+            self.writer.finish()
+
+
+# --- a standalone recorder node -----------------------------------------------------------------
+
+
+class RecorderNode(Node):
+    """``python -m hexapod_sim.nodes.recording [out.mcap] --namespace hexapod``: records the graph
+    (like ``ros2 bag record`` for the namespace plus ``/clock`` and ``/diagnostics``)."""
+
+    def __init__(self, path, namespace: str | None, extra_topics: Sequence[str], compression: str):
+        super().__init__('recorder')
+        self.writer = LogWriter(
+            path,
+            compression=compression,
+            custom_data={
+                'hexapod.log_time': 'receive time on the recorder node ROS clock',
+                'hexapod.publish_time': 'header stamp when the type has one, else log time',
+            },
+        )
+        self.recorder = TopicRecorder(self, self.writer, namespace, extra_topics)
+        self.get_logger().info(f'recording to {self.writer.path}')
+
+    def close(self) -> None:
+        self.recorder.close()
+        self.get_logger().info(f'wrote {self.writer.message_count} messages to {self.writer.path}')
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv if args is None else args)
+    ros_args = rclpy.utilities.remove_ros_args(argv)[1:]
+    parser = argparse.ArgumentParser(prog='recorder', description=RecorderNode.__doc__)
+    parser.add_argument('output', nargs='?', help='file to write (default runs/<UTC stamp>.mcap)')
+    parser.add_argument('--namespace', default='hexapod', help="'' records every topic")
+    parser.add_argument('--topics', nargs='*', default=list(DEFAULT_EXTRA_TOPICS))
+    parser.add_argument('--compression', choices=('zstd', 'lz4', 'none'), default='zstd')
+    parser.add_argument('--executor', choices=('events', 'single'), default='events')
+    opts = parser.parse_args(ros_args)
+    from hexapod_kinematics.nodes.common import run_node
+
+    path = opts.output or default_log_path()
+    return run_node(
+        lambda: RecorderNode(path, opts.namespace or None, opts.topics, opts.compression),
+        [argv[0], '--executor', opts.executor, *_ros_part(argv)],
+    )
+
+
+def _ros_part(argv: Sequence[str]) -> list[str]:
+    if '--ros-args' not in argv:
+        return []
+    return list(argv[argv.index('--ros-args') :])
+
+
+if __name__ == '__main__':
+    sys.exit(main())

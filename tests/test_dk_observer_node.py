@@ -1,0 +1,185 @@
+"""dk_observer as a separate process over DDS: it tracks the leg lengths of a moving pose, and
+bad measurements get a status and no pose while the node keeps running (issue 2)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped, TwistStamped
+from sensor_msgs.msg import JointState
+
+from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.geometry import load_preset
+from hexapod_kinematics.inverse_kinematics import leg_lengths
+from hexapod_kinematics.jacobian import inverse_jacobian
+from hexapod_kinematics.nodes.common import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS, make_executor
+from hexapod_kinematics.rotations import exp_so3, rotation_angle_between
+
+pytestmark = pytest.mark.system
+PRESET = load_preset('inria_left_hand')
+DT = 1e-3
+
+
+def moving_pose(t: float):
+    """A tilted circle with rotation about every axis, inside the left hand's limits."""
+    g = PRESET.geometry
+    w = 2.0 * math.pi * 1.5
+    p = g.home_position + np.array(
+        [0.012 * math.cos(w * t), 0.012 * math.sin(w * t), 0.004 * math.sin(2 * w * t)]
+    )
+    phi = np.array([0.06 * math.sin(w * t), 0.05 * math.cos(w * t), 0.08 * math.sin(0.5 * w * t)])
+    return p, exp_so3(phi)
+
+
+class Probe:
+    def __init__(self, context):
+        self.node = rclpy.create_node('probe', namespace='hexapod', context=context)
+        self.executor = make_executor('events', context=context)
+        self.executor.add_node(self.node)
+        self.pub = self.node.create_publisher(JointState, 'legs/joint_states', LOOP_PUB_QOS)
+        self.poses, self.twists, self.statuses = {}, {}, []
+        self.node.create_subscription(
+            PoseStamped,
+            'platform/pose_estimate',
+            lambda m: self.poses.__setitem__(cv.stamp_to_ns(m.header.stamp), m),
+            LOOP_SUB_QOS,
+        )
+        self.node.create_subscription(
+            TwistStamped,
+            'platform/twist_estimate',
+            lambda m: self.twists.__setitem__(cv.stamp_to_ns(m.header.stamp), m),
+            LOOP_SUB_QOS,
+        )
+        self.node.create_subscription(
+            DiagnosticStatus, 'observer/status', self.statuses.append, COMMAND_QOS
+        )
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+@pytest.fixture
+def observer(node_processes):
+    node_processes.start(
+        'dk_observer',
+        [
+            'dk_observer',
+            '--ros-args',
+            '-r',
+            '__ns:=/hexapod',
+            '-p',
+            'use_sim_time:=false',
+            '-p',
+            'observer.stale_timeout:=0.0',
+            '-p',
+            'observer.status_period:=0.0',
+        ],
+    )
+    return node_processes
+
+
+def _wait_matched(probe, spin, node_processes):
+    ok = spin(
+        probe.executor,
+        lambda: (
+            probe.pub.get_subscription_count() > 0
+            and probe.node.count_publishers('platform/pose_estimate') > 0
+        ),
+        timeout=60,
+    )
+    node_processes.assert_alive()
+    assert ok, 'dk_observer did not come up'
+
+
+def test_tracks_a_moving_pose_within_1e9(observer, rclpy_context, spin):
+    probe = Probe(rclpy_context)
+    try:
+        _wait_matched(probe, spin, observer)
+        g = PRESET.geometry
+        n = 600
+        truth = {}
+        for k in range(1, n + 1):
+            t = k * DT
+            p, R = moving_pose(t)
+            p2, R2 = moving_pose(t + 1e-6)
+            twist = np.concatenate([(p2 - p) / 1e-6, _omega(R, R2, 1e-6)])
+            rates = inverse_jacobian(g, p, R) @ twist
+            stamp = round(t * 1e9)
+            truth[stamp] = (p, R, twist)
+            probe.pub.publish(cv.joint_state(stamp, leg_lengths(g, p, R), rates, np.zeros(6)))
+            # pace like a plant: one measurement per answer (a bounded wait)
+            spin(probe.executor, lambda s=stamp: s in probe.twists, timeout=2.0)
+        spin(probe.executor, lambda: len(probe.twists) >= n, timeout=10)
+        assert len(probe.poses) == n, f'{len(probe.poses)} of {n} estimates arrived'
+        pos_err, rot_err, tw_err = [], [], []
+        for stamp, (p, R, twist) in truth.items():
+            pe, Re = cv.pose_from_msg(probe.poses[stamp].pose)
+            pos_err.append(np.linalg.norm(pe - p))
+            rot_err.append(rotation_angle_between(Re, R))
+            tw_err.append(np.abs(cv.twist_from_msg(probe.twists[stamp].twist) - twist).max())
+        assert max(pos_err) < 1e-9, max(pos_err)
+        assert max(rot_err) < 1e-9, max(rot_err)
+        assert max(tw_err) < 1e-6, max(tw_err)  # finite-difference truth of the twist
+        ok = [s for s in probe.statuses if s.level == DiagnosticStatus.OK]
+        assert ok, 'no observer/status received'
+        values = cv.status_values(ok[-1])
+        assert int(values['iterations']) <= 3
+        assert float(values['residual']) <= 1e-12
+        assert int(values['assembly_mode_sign']) in (-1, 1)
+        assert float(values['certified_radius']) > 0.0
+    finally:
+        probe.close()
+
+
+def test_bad_measurements_get_a_status_and_no_pose(observer, rclpy_context, spin):
+    probe = Probe(rclpy_context)
+    try:
+        _wait_matched(probe, spin, observer)
+        g = PRESET.geometry
+        rho = leg_lengths(g, g.home_position, g.home_rotation)
+        good = cv.joint_state(2_000_000, rho, np.zeros(6), np.zeros(6))
+        probe.pub.publish(good)
+        assert spin(probe.executor, lambda: 2_000_000 in probe.poses, timeout=10)
+        bad = [
+            ('joint names', _js(3_000_000, rho, names=['a', 'b', 'c', 'd', 'e', 'f'])),
+            ('position has 5 values', _js(4_000_000, rho[:5])),
+            ('non-finite', _js(5_000_000, np.r_[rho[:5], math.nan])),
+            ('out-of-order', _js(1_000_000, rho)),
+        ]
+        for reason, msg in bad:
+            probe.pub.publish(msg)
+
+            def reported(reason=reason):
+                return any(
+                    s.level == DiagnosticStatus.ERROR and reason in s.message
+                    for s in probe.statuses
+                )
+
+            assert spin(probe.executor, reported, timeout=10), (
+                reason,
+                [s.message for s in probe.statuses],
+            )
+        assert set(probe.poses) == {2_000_000}, 'a bad measurement produced a pose'
+        probe.pub.publish(cv.joint_state(6_000_000, rho, np.zeros(6), np.zeros(6)))
+        assert spin(probe.executor, lambda: 6_000_000 in probe.poses, timeout=10), 'node stopped'
+        observer.assert_alive()
+    finally:
+        probe.close()
+
+
+def _js(stamp, position, names=None):
+    msg = cv.joint_state(stamp, position, np.zeros(len(position)), None)
+    if names is not None:
+        msg.name = names
+    return msg
+
+
+def _omega(R1, R2, dt):
+    from hexapod_kinematics.rotations import log_so3
+
+    return log_so3(R2 @ R1.T) / dt

@@ -1,0 +1,239 @@
+"""The plant as a separate process over DDS (issue 3): it holds under statics holding forces and
+moves the right way after a step, bad commands are rejected and the previous one held, silence
+engages the brake, and the MCAP holds every message sent and received."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped
+from sensor_msgs.msg import JointState
+
+from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.geometry import load_preset
+from hexapod_kinematics.nodes.common import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS, make_executor
+from hexapod_sim.mcap_log import LogReader
+from hexapod_sim.model import ClosedChainModel
+from hexapod_sim.nodes.recording import deserialize
+
+pytestmark = pytest.mark.system
+PRESET = load_preset('inria_left_hand')
+HOME = PRESET.geometry.home_position
+HOLD = ClosedChainModel(PRESET).gravity_forces(HOME, PRESET.geometry.home_rotation)
+STEP = 2.0  # N added to every leg after t_step: the platform must accelerate upward
+
+
+class Probe:
+    """Answers each measurement with ``policy(t, lengths, rates) -> forces or None``."""
+
+    def __init__(self, context, policy):
+        self.node = rclpy.create_node('probe', namespace='hexapod', context=context)
+        self.executor = make_executor('events', context=context)
+        self.executor.add_node(self.node)
+        self.policy = policy
+        self.pub = self.node.create_publisher(JointState, 'legs/effort_command', LOOP_PUB_QOS)
+        self.received, self.sent, self.truth, self.diagnostics = [], [], {}, []
+        self.node.create_subscription(
+            JointState, 'legs/joint_states', self.on_joints, LOOP_SUB_QOS
+        )
+        self.node.create_subscription(
+            PoseStamped, 'platform/pose_truth', self.on_truth, LOOP_SUB_QOS
+        )
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics', self.diagnostics.append, COMMAND_QOS
+        )
+
+    def on_joints(self, msg):
+        self.received.append(msg)
+        stamp, lengths, rates, _ = cv.legs_from_joint_state(msg, require_velocity=True)
+        command = self.policy(stamp * 1e-9, lengths, rates)
+        if command is not None:
+            out = (
+                command
+                if isinstance(command, JointState)
+                else cv.joint_state(stamp, effort=command)
+            )
+            out.header.stamp = msg.header.stamp
+            self.pub.publish(out)
+            self.sent.append(out)
+
+    def on_truth(self, msg):
+        self.truth[cv.stamp_to_ns(msg.header.stamp)] = cv.pose_from_msg(msg.pose)[0]
+
+    def plant_status(self):
+        return cv.status_values(self.diagnostics[-1].status[0]) if self.diagnostics else {}
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def _start_plant(node_processes, tmp_path, *extra):
+    log = tmp_path / 'plant.mcap'
+    node_processes.start(
+        'plant',
+        [
+            'plant',
+            '--ros-args',
+            '-r',
+            '__ns:=/hexapod',
+            '-p',
+            'use_sim_time:=false',
+            '-p',
+            f'recording.path:={log}',
+            '-p',
+            'diagnostics_period:=0.1',
+            *extra,
+        ],
+    )
+    return log
+
+
+def _run_until_exit(probe, node_processes, spin, timeout=120):
+    proc = node_processes.procs[0][1]
+    spin(probe.executor, lambda: proc.poll() is not None, timeout=timeout)
+    assert proc.poll() == 0, node_processes.output('plant')[-3000:]
+    spin(probe.executor, lambda: False, timeout=0.3)  # drain
+
+
+def test_holds_then_moves_up_and_logs_every_message(node_processes, rclpy_context, spin, tmp_path):
+    t_step = 1.0
+    probe = Probe(rclpy_context, lambda t, *_: HOLD + (STEP if t >= t_step else 0.0))
+    try:
+        log = _start_plant(
+            node_processes, tmp_path, '-p', 'timing.mode:=lockstep', '-p', 'timing.duration:=1.5'
+        )
+        _run_until_exit(probe, node_processes, spin)
+        stamps = sorted(probe.truth)
+        z = {s: probe.truth[s][2] for s in stamps}
+        drift = max(np.linalg.norm(probe.truth[s] - HOME) for s in stamps if s <= t_step * 1e9)
+        assert drift < 1e-6, f'platform drifted {drift:.3g} m under holding forces'
+        end = stamps[-1]
+        assert z[end] - HOME[2] > 1e-4, f'no upward motion after the step: dz = {z[end] - HOME[2]}'
+        xy = np.linalg.norm(probe.truth[end][:2] - HOME[:2])
+        assert xy < 0.05 * (z[end] - HOME[2]), 'a symmetric step moved the platform sideways'
+
+        reader = LogReader(log)
+        by_topic = {}
+        for m in reader.messages():
+            by_topic.setdefault(m.topic, []).append(m)
+        cmds = {
+            cv.stamp_to_ns(d.header.stamp): d
+            for d in map(deserialize, by_topic['/hexapod/legs/effort_command'])
+        }
+        js = {
+            cv.stamp_to_ns(d.header.stamp)
+            for d in map(deserialize, by_topic['/hexapod/legs/joint_states'])
+        }
+        sent = {cv.stamp_to_ns(m.header.stamp): m for m in probe.sent}
+        assert set(sent) <= set(cmds), (
+            f'{len(set(sent) - set(cmds))} sent commands missing from the log'
+        )
+        for stamp, msg in sent.items():
+            np.testing.assert_array_equal(np.asarray(cmds[stamp].effort), np.asarray(msg.effort))
+        received = {cv.stamp_to_ns(m.header.stamp) for m in probe.received}
+        assert received <= js, f'{len(received - js)} received measurements missing from the log'
+        assert len(js) >= 1500
+        assert '/clock' in by_topic and '/hexapod/platform/pose_truth' in by_topic
+        assert '/diagnostics' in by_topic
+        final = deserialize(by_topic['/diagnostics'][-1])
+        values = cv.status_values(final.status[0])
+        assert int(values['ticks']) >= 1500 and int(values['deadline_misses']) == 0
+    finally:
+        probe.close()
+
+
+def test_rejects_bad_commands_and_holds_the_previous_one(
+    node_processes, rclpy_context, spin, tmp_path
+):
+    def policy(t, *_):
+        if 0.2 <= t < 0.25:
+            bad = cv.joint_state(0, effort=HOLD + 50.0)  # a hard push if it were applied
+            if t < 0.22:
+                bad.name = ['leg_1', 'leg_2', 'leg_3', 'leg_4', 'leg_5', 'oops']
+            elif t < 0.24:
+                bad.effort = [math.nan] * 6
+            else:
+                bad.effort = [1.0] * 5
+            return bad
+        return HOLD
+
+    probe = Probe(rclpy_context, policy)
+    try:
+        _start_plant(
+            node_processes,
+            tmp_path,
+            '-p',
+            'timing.mode:=lockstep',
+            '-p',
+            'timing.duration:=0.4',
+            '-p',
+            'timing.lockstep_timeout:=0.01',
+        )
+        _run_until_exit(probe, node_processes, spin)
+        drift = max(np.linalg.norm(p - HOME) for p in probe.truth.values())
+        assert drift < 1e-6, f'a rejected command moved the platform: {drift:.3g} m'
+        values = probe.plant_status()
+        assert 48 <= int(values['rejected_commands']) <= 51, values
+        assert (
+            'effort has 5 values' in values['last_rejection']
+            or 'effort' in values['last_rejection']
+        )
+        assert int(values['deadline_misses']) >= 50  # rejected answers are no answers
+    finally:
+        probe.close()
+
+
+def test_silence_engages_the_brake_and_commands_release_it(
+    node_processes, rclpy_context, spin, tmp_path
+):
+    probe = Probe(rclpy_context, lambda t, *_: None if 0.1 <= t < 0.3 else HOLD * 0.95)
+    try:
+        _start_plant(
+            node_processes,
+            tmp_path,
+            '-p',
+            'timing.mode:=lockstep',
+            '-p',
+            'timing.duration:=0.5',
+            '-p',
+            'timing.lockstep_timeout:=0.005',
+            '-p',
+            'command_timeout:=0.05',
+        )
+        _run_until_exit(probe, node_processes, spin)
+        out = node_processes.output('plant')
+        assert 'brake engaged' in out and 'brake released' in out, out[-2000:]
+        # 95 % of the holding force: the platform sinks until the brake holds it, then sinks again.
+        t_brake = sorted(s for s in probe.truth if 0.16e9 <= s <= 0.3e9)
+        held = [probe.truth[s] for s in t_brake]
+        assert np.ptp(np.array(held)[:, 2]) < 1e-12, 'the platform moved while braked'
+        assert probe.truth[max(probe.truth)][2] < held[-1][2], 'commands did not release the brake'
+    finally:
+        probe.close()
+
+
+def test_realtime_mode_runs_on_the_wall_clock(node_processes, rclpy_context, spin, tmp_path):
+    probe = Probe(rclpy_context, lambda t, *_: HOLD)
+    try:
+        _start_plant(
+            node_processes, tmp_path, '-p', 'timing.mode:=realtime', '-p', 'timing.duration:=1.0'
+        )
+        import time
+
+        t0 = time.monotonic()
+        _run_until_exit(probe, node_processes, spin)
+        wall = time.monotonic() - t0
+        values = probe.plant_status()
+        assert values['mode'] == 'realtime'
+        assert int(values['ticks']) >= 990
+        assert wall > 0.95, f'1 s of realtime simulation took {wall:.2f} s of wall time'
+        assert float(values['latency_p50_us']) > 0.0
+        # Timing quality is measured in bench/, not asserted here (shared, noisy VM).
+        assert int(values['deadline_misses']) < int(values['ticks'])
+    finally:
+        probe.close()
