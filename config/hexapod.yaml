@@ -1,49 +1,70 @@
-# Default parameters of every hexapod node (`--ros-args --params-file config/hexapod.yaml`).
+# Default parameters of every hexapod node:
+#   ros2 run <pkg> <node> --ros-args --params-file config/hexapod.yaml [-p name:=value ...]
 # SI units: m, rad, s, N, N m, Hz. Node FQNs are /<namespace>/<node>, default namespace hexapod.
+#
+# One wildcard section, with every name prefixed by the node that reads it (observer.*,
+# controller.*, plant.*, ...) or shared by all (robot.*, geometry.*, limits.*, timing.*). Why not
+# one section per node: rcl applies a node-specific section of a params file *after* the command
+# line's -p rules when the file also has a /** section, so `-p timing.duration:=5` would silently
+# do nothing. With a single /** section, -p always wins, and a second params file with /**/<node>
+# sections (what `bringup --set` writes) overrides per node.
 
 /**:
   ros__parameters:
-    use_sim_time: true                # the plant's /clock is the time of every node
+    # --- every node --------------------------------------------------------------------------
+    # The plant's ticks are the graph's time: every message carries its tick's stamp and every
+    # loop node is event-driven on those stamps. No node needs a /clock time source, and each one
+    # would cost a callback per tick; set it true for a node whose logs should show sim time
+    # (dk_observer then also rejects measurements older than observer.stale_timeout).
+    use_sim_time: false
     robot.preset: inria_left_hand     # config/robots/<name>.yaml (or a path); geometry.* and
-                                      # limits.leg_length_* may be overridden below
+                                      # limits.leg_length_* override the preset's values
     timing.mode: lockstep             # 'lockstep' (deterministic, as fast as the graph) or 'realtime'
     timing.rate: 1000.0               # Hz, plant tick rate (every node's period is 1 / rate)
 
-/**/dk_observer:
-  ros__parameters:
+    # --- dk_observer ---------------------------------------------------------------------------
     observer.tolerance: 1.0e-12       # m, max leg-length error at convergence
     observer.max_iterations: 12
     observer.method: quasi_newton     # or newton
-    observer.backend: compiled        # or numpy (reference implementation)
+    observer.backend: compiled        # or numpy (the reference implementation)
     observer.certify: true            # Kantorovich radius in observer/status
-    observer.stale_timeout: 0.1       # s; older measurements are rejected
-    observer.status_period: 0.01      # s (sim); and at once on every failure
+    observer.stale_timeout: 0.1       # s behind /clock (needs use_sim_time); then rejected
+    observer.status_period: 0.05      # s (sim); and at once on every failure
 
-/**/ik:
-  ros__parameters:
-    status_period: 0.5                # s (sim)
+    # --- ik ------------------------------------------------------------------------------------
+    ik.status_period: 0.5             # s (sim)
 
-/**/trajectory:
-  ros__parameters:
+    # --- guard ---------------------------------------------------------------------------------
+    guard.state_period: 0.1           # s (sim) between guard/state messages; also on change
+    # the limits of every layer come from the robot preset (limits, workspace sections)
+
+    # --- trajectory ----------------------------------------------------------------------------
     trajectory.program: ''            # e.g. demo_program.yaml: steps at absolute sim times
     trajectory.validate: true         # every command verified by the guard over its whole path
-    # per-axis limits default to the preset's motion section (m/s, m/s^2, m/s^3; rad/...)
+    # per-axis limits default to the preset's motion section (m/s, m/s^2, m/s^3; rad/...):
+    # trajectory.velocity_max, trajectory.acceleration_max, trajectory.jerk_max (6 floats each)
 
-/**/controller:
-  ros__parameters:
+    # --- controller ----------------------------------------------------------------------------
     controller.mode: computed_torque  # or pd (PD + gravity compensation), hold
     controller.model: pinocchio       # or merlet (the book's analytic model, Merlet 9.3)
     controller.bandwidth: 20.0        # Hz, critically damped task-space error dynamics
     controller.integral_ratio: 0.1    # K_i = ratio * omega^3
-    controller.estimate_timeout: 0.01 # s (sim); older estimate -> hold
-    controller.reference_timeout: 0.05
+    controller.hold_bandwidth: 10.0   # Hz, the leg hold of the watchdog and of hold mode
+    controller.estimate_timeout: 0.01 # s (sim); an older estimate -> hold
+    controller.reference_timeout: 0.05 # s (sim); an older reference -> hold
+    # controller.wait_for_reference: auto   # wait for the tick's reference in lockstep
+    # model.payload_mass, model.payload_com: the controller's own payload estimate (kg, m)
 
-/**/plant:
-  ros__parameters:
+    # --- plant ---------------------------------------------------------------------------------
     timing.duration: 0.0              # s of sim time to run (0: until stopped)
-    timing.lockstep_timeout: 0.5      # s (wall) to wait for a command in lockstep
+    timing.lockstep_timeout: 0.5      # s (wall) to wait for a command in lockstep, then a miss
     timing.busy_wait: 0.001           # s (wall) of busy-waiting before each realtime tick
-    command_timeout: 0.05             # s (sim) without commands -> brake
-    integrator: semi_implicit_euler   # or rk4
-    recording.enabled: true
-    recording.directory: runs
+    timing.start_timeout: 120.0       # s (wall) to wait for the loop to close at start
+    plant.command_timeout: 0.05       # s (sim) without commands -> brake
+    plant.integrator: rk4             # Runge-Kutta-Munthe-Kaas 4 (or semi_implicit_euler: 3x faster,
+                                      # but its O(dt) error is ~1 um on the demo circle)
+    plant.diagnostics_period: 0.5     # s (sim) between /diagnostics
+    plant.markers_period: 0.05        # s (sim) between visualization/markers (0: off)
+    recording.enabled: true           # MCAP of every topic of the namespace, /clock, /diagnostics
+    recording.directory: runs         # runs/<UTC stamp>.mcap unless recording.path is set
+    # payload.mass, payload.com: the true payload (kg, m); actuator.*, sensors.*: see the node

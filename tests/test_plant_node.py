@@ -86,7 +86,7 @@ def _start_plant(node_processes, tmp_path, *extra):
             '-p',
             f'recording.path:={log}',
             '-p',
-            'diagnostics_period:=0.1',
+            'plant.diagnostics_period:=0.1',
             *extra,
         ],
     )
@@ -203,7 +203,7 @@ def test_silence_engages_the_brake_and_commands_release_it(
             '-p',
             'timing.lockstep_timeout:=0.005',
             '-p',
-            'command_timeout:=0.05',
+            'plant.command_timeout:=0.05',
         )
         _run_until_exit(probe, node_processes, spin)
         out = node_processes.output('plant')

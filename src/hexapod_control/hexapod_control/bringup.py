@@ -29,7 +29,13 @@ from rclpy.executors import ExternalShutdownException
 
 from hexapod_control.graph import DEFAULT_NAMESPACE, DEFAULT_PARAMS, GRAPH, NodeSpec, select
 from hexapod_kinematics.geometry import PresetError, find_config_file
-from hexapod_kinematics.nodes.common import EXECUTORS, ConfigError, make_executor, spin
+from hexapod_kinematics.nodes.common import (
+    EXECUTORS,
+    ConfigError,
+    make_executor,
+    spin,
+    tune_garbage_collector,
+)
 
 WITHOUT_GUARD_REMAP = 'platform/reference_safe:=platform/reference'
 """Without the guard, ik and controller read the trajectory's reference directly."""
@@ -170,6 +176,7 @@ def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) 
             executor.add_node(node)
             if spec.drives_time:
                 driver = node
+        tune_garbage_collector()
         if driver is not None:
             driver.run(executor)
         else:

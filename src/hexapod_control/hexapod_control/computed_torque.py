@@ -17,7 +17,10 @@ accelerations per unit error (1/s², 1/s, 1/s³), independent of the robot's ine
 (the model's task-space inertia at the home pose) plus gravity compensation at the estimate,
 τ = (J⁻ᵀ)⁻¹ M₀ (K_p e + K_d ė + K_i ∫e) + G(p, R): no feed-forward, no configuration-dependent
 inertia, no Coriolis terms. ``hold`` keeps the legs at the lengths they had when it engaged, by a
-leg-space PD around the gravity forces, so it needs no direct kinematics.
+leg-space PD around the gravity forces, so it needs no direct kinematics:
+τ = G + M_ρ (ω² (ρ_hold − ρ) − 2ω ρ̇), with M_ρ = Jᵀ M₀ J the leg-space inertia at home (J =
+(J⁻¹)⁻¹), so the hold has the same, well-damped, dynamics on every leg whatever the robot's size;
+ω = 2π·hold bandwidth stays well inside the tick rate, so a tick of delay keeps it stable.
 Every command is saturated at the actuator force limit.
 """
 
@@ -28,10 +31,10 @@ from typing import Protocol
 
 import numpy as np
 
+from hexapod_control.servo_compiled import saturate, servo
 from hexapod_kinematics.geometry import HexapodGeometry
 from hexapod_kinematics.inverse_kinematics import leg_kinematics
 from hexapod_kinematics.jacobian import inverse_jacobian_from_legs
-from hexapod_kinematics.rotations import log_so3
 
 MODES = ('computed_torque', 'pd', 'hold')
 
@@ -72,10 +75,9 @@ class Gains:
 
 @dataclasses.dataclass(frozen=True)
 class HoldGains:
-    """Leg-space hold: stiffness N/m and damping N·s/m per leg."""
+    """Leg-space hold at ``bandwidth_hz`` (ζ = 1), scaled by the leg-space inertia at home."""
 
-    stiffness: float
-    damping: float
+    bandwidth_hz: float
 
 
 class ComputedTorqueController:
@@ -110,7 +112,15 @@ class ComputedTorqueController:
             ]
         )
         self.task_inertia_home = J_inv.T @ tau
+        J = np.linalg.inv(J_inv)
+        w = 2.0 * np.pi * hold_gains.bandwidth_hz
+        leg_inertia = J.T @ self.task_inertia_home @ J
+        self.hold_stiffness = leg_inertia * w * w
+        self.hold_damping = leg_inertia * 2.0 * w
         self.integral = np.zeros(6)
+        self.error = np.zeros(6)
+        self._accel = np.zeros(6)
+        self._zero = np.zeros(6)
         self.hold_lengths: np.ndarray | None = None
         self.hold_forces = self.gravity_home.copy()
         self.saturated = False
@@ -118,25 +128,38 @@ class ComputedTorqueController:
     def reset_integral(self) -> None:
         self.integral[:] = 0.0
 
-    def _error(self, p, R, twist, p_d, R_d, twist_d):
-        e = np.concatenate([p_d - p, log_so3(R_d @ R.T)])
-        e_dot = twist_d - twist
+    def _error(self, p, R, twist, p_d, R_d, twist_d, accel_d=None):
+        """Servo: the commanded acceleration (``accel_d`` given) and the pose error (6,)."""
         g = self.gains
-        self.integral = np.clip(self.integral + e * self.dt, -g.integral_limit, g.integral_limit)
-        return e, e_dot
+        ff = self._zero if accel_d is None else accel_d
+        servo(
+            p,
+            R,
+            twist,
+            p_d,
+            R_d,
+            twist_d,
+            ff,
+            g.kp,
+            g.kd,
+            g.ki,
+            g.integral_limit,
+            self.integral,
+            self.dt,
+            self._accel,
+            self.error,
+        )
+        return self._accel
 
     def computed_torque(self, p, R, twist, p_d, R_d, twist_d, accel_d) -> np.ndarray:
         """(6,) N: leg forces from the model at the estimate for the servoed acceleration."""
-        e, e_dot = self._error(p, R, twist, p_d, R_d, twist_d)
-        g = self.gains
-        accel = accel_d + g.kd * e_dot + g.kp * e + g.ki * self.integral
+        accel = self._error(p, R, twist, p_d, R_d, twist_d, accel_d)
         return self._saturate(self.model.inverse_dynamics(p, R, twist, accel))
 
     def pd(self, p, R, twist, p_d, R_d, twist_d) -> np.ndarray:
         """(6,) N: PD through the constant home inertia, plus gravity compensation."""
-        e, e_dot = self._error(p, R, twist, p_d, R_d, twist_d)
-        g = self.gains
-        wrench = self.task_inertia_home @ (g.kp * e + g.kd * e_dot + g.ki * self.integral)
+        servoed = self._error(p, R, twist, p_d, R_d, twist_d)  # K_d ė + K_p e + K_i ∫e
+        wrench = self.task_inertia_home @ servoed
         J_inv = inverse_jacobian_from_legs(leg_kinematics(self.geometry, p, R))
         return self._saturate(np.linalg.solve(J_inv.T, wrench) + self.model.gravity_forces(p, R))
 
@@ -151,11 +174,10 @@ class ComputedTorqueController:
         """(6,) N: leg-space PD to the frozen lengths around the held gravity forces."""
         if self.hold_lengths is None:
             self.engage_hold(leg_lengths)
-        h = self.hold_gains
         tau = (
             self.hold_forces
-            + h.stiffness * (self.hold_lengths - leg_lengths)
-            - h.damping * leg_rates
+            + self.hold_stiffness @ (self.hold_lengths - leg_lengths)
+            - self.hold_damping @ leg_rates
         )
         return self._saturate(tau)
 
@@ -163,9 +185,10 @@ class ComputedTorqueController:
         self.hold_lengths = None
 
     def _saturate(self, tau: np.ndarray) -> np.ndarray:
-        if not np.all(np.isfinite(tau)):
-            # A model failure must never reach the actuators: hold the gravity forces instead.
-            tau = self.hold_forces.copy()
-        clipped = np.clip(tau, -self.force_limit, self.force_limit)
-        self.saturated = bool(np.any(clipped != tau))
-        return clipped
+        """Clip at the force limit; a non-finite command (a model failure) must never reach the
+        actuators: the held gravity forces go out instead."""
+        out = np.empty(6)
+        self.saturated = saturate(
+            np.asarray(tau, dtype=float), self.force_limit, self.hold_forces, out
+        )
+        return out

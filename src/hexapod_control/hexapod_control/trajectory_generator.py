@@ -471,6 +471,28 @@ class TrajectoryGenerator:
             'waypoints', t, dry_run, lambda start: self._plan_waypoints(start, waypoints)
         )
 
+    def command_planned(self, t: float, kind: str, path: Path) -> CommandResult:
+        """Follow ``path``, planned and validated earlier by a command of ``kind``, from ``t``.
+
+        Accepted only if the reference state at ``t`` is the path's start (pose, twist and
+        acceleration within 1e-12): then planning and validation are not repeated (they take
+        milliseconds, a long stall at 1 kHz). Otherwise ``CommandResult.accepted`` is False and
+        the caller issues the command normally.
+        """
+        start = self._base_state(float(t))
+        first = path.sample(0.0)
+        same = (
+            np.allclose(first.position, start.position, rtol=0.0, atol=1e-12)
+            and np.allclose(first.rotation, start.rotation, rtol=0.0, atol=1e-12)
+            and np.allclose(first.twist, start.twist, rtol=0.0, atol=1e-12)
+            and np.allclose(first.acceleration, start.acceleration, rtol=0.0, atol=1e-12)
+        )
+        if not same:
+            return CommandResult(
+                False, 'the planned path does not start at the current state', path, path.duration
+            )
+        return self._run(kind, t, False, lambda _start: path, validate=False)
+
     def halt(self, t: float) -> CommandResult:
         """Decelerate to rest within the acceleration and jerk limits, from the state at ``t``."""
         return self._run('halt', t, False, self._plan_halt, validate=False)

@@ -61,6 +61,7 @@ from hexapod_control.trajectory_generator import (
     rotation_from,
 )
 from hexapod_control.trajectory_paths import omega_alpha
+from hexapod_kinematics.path import Path
 from hexapod_kinematics.rotations import euler_zxz_to_matrix, exp_so3
 
 EXAMPLE_PROGRAM = """\
@@ -378,9 +379,16 @@ class ScheduledCommand:
     position: np.ndarray | None = None
     rotation: np.ndarray | None = None
     waypoints: tuple[Waypoint, ...] = ()
+    path: Path | None = None
+    """The path planned (and validated) when the program was compiled, reused if it still starts
+    at the generator's state (so issuing does not plan and validate again mid-run)."""
 
     def issue(self, generator: TrajectoryGenerator, t: float) -> CommandResult:
         """Send this command to ``generator`` at time ``t`` s."""
+        if self.path is not None:
+            result = generator.command_planned(t, self.kind, self.path)
+            if result.accepted:
+                return result
         if self.kind == 'pose':
             return generator.command_pose(t, self.position, self.rotation)
         return generator.command_waypoints(t, self.waypoints)
@@ -415,7 +423,7 @@ def compile_program(
         result = command.issue(generator, command.time)
         if not result.accepted:
             raise ProgramError(f'steps[{index}] ({command.label}): rejected: {result.reason}')
-        final = dataclasses.replace(command, duration=result.duration)
+        final = dataclasses.replace(command, duration=result.duration, path=result.path)
         commands.append(final)
         return result.duration
 

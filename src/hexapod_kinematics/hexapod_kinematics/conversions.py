@@ -6,6 +6,7 @@ Every ``*_from_msg`` validates what it reads (sizes, names, NaN/Inf, unit quater
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping
 
 import numpy as np
@@ -20,8 +21,10 @@ from trajectory_msgs.msg import (
     MultiDOFJointTrajectoryPoint,
 )
 
+from hexapod_kinematics import cdr
 from hexapod_kinematics.geometry import LEG_NAMES, N_LEGS
 from hexapod_kinematics.rotations import (
+    QUATERNION_UNIT_TOLERANCE,
     check_quaternion,
     matrix_to_quaternion,
     quaternion_to_matrix,
@@ -340,3 +343,137 @@ def diagnostic_status(
 def status_values(status: DiagnosticStatus) -> dict[str, str]:
     """The key/value pairs of a DiagnosticStatus as a dict."""
     return {kv.key: kv.value for kv in status.values}
+
+
+# --- the loop's fast path: CDR bytes from raw subscriptions (see cdr.py for why) -----------------
+
+_LEG_NAMES_B = [n.encode() for n in LEG_NAMES]
+_BASE_FRAME_B = BASE_FRAME.encode()
+_PLATFORM_JOINT_B = PLATFORM_JOINT.encode()
+
+
+def _unit_quaternion(q) -> np.ndarray:
+    """The rotation matrix of the (4,) quaternion ``q``; non-finite or non-unit: MessageError."""
+    x, y, z, w = (float(c) for c in q)
+    n2 = x * x + y * y + z * z + w * w
+    if not (abs(n2 - 1.0) <= 2.0 * QUATERNION_UNIT_TOLERANCE):  # also false for NaN
+        if not np.all(np.isfinite(q)):
+            raise MessageError(f'quaternion has a non-finite component: {list(q)}')
+        raise MessageError(
+            f'quaternion is not unit: |q| = {n2**0.5:.9g} '
+            f'(tolerance {QUATERNION_UNIT_TOLERANCE:g})'
+        )
+    return quaternion_to_matrix((x, y, z, w))
+
+
+def _finite(values: np.ndarray, what: str) -> np.ndarray:
+    if not math.isfinite(float(values.sum())):
+        raise MessageError(f'{what} has a non-finite component: {values.tolist()}')
+    return values
+
+
+_JOINT_STATES = cdr.JointStateReader(LEG_NAMES)
+_POSES = cdr.StampedVectorReader(BASE_FRAME, 7)
+_TWISTS = cdr.StampedVectorReader(BASE_FRAME, 6)
+_REFERENCES = cdr.ReferenceReader(BASE_FRAME, PLATFORM_JOINT)
+_IDENTITY = list(range(N_LEGS))
+
+
+def _legs(values: np.ndarray, order, field: str, required: bool) -> np.ndarray | None:
+    """``leg_field`` without the copy and fancy indexing when the names are in order."""
+    if order is not _IDENTITY:
+        return leg_field(values, order, field, required)
+    if len(values) == 0 and not required:
+        return None
+    if len(values) != N_LEGS:
+        raise MessageError(f'{field} has {len(values)} values, expected {N_LEGS}')
+    if not math.isfinite(float(values.sum())):  # NaN or Inf anywhere makes the sum non-finite
+        raise MessageError(f'{field} has a non-finite value: {values.tolist()}')
+    return values
+
+
+def legs_from_joint_state_cdr(
+    data: bytes, require_velocity=False, require_effort=False, require_position=True
+):
+    """``legs_from_joint_state`` for the CDR bytes of a sensor_msgs/JointState."""
+    try:
+        stamp, names, pos, vel, eff = _JOINT_STATES(data)
+    except cdr.CdrError as exc:
+        raise MessageError(str(exc)) from None
+    if names == _LEG_NAMES_B:
+        order = _IDENTITY
+    else:
+        order = leg_order(n.decode(errors='replace') for n in names)
+        if order is None:
+            shown = [n.decode(errors='replace') for n in names]
+            raise MessageError(f'joint names must be exactly {list(LEG_NAMES)}, got {shown}')
+    return (
+        stamp,
+        _legs(pos, order, 'position', require_position),
+        _legs(vel, order, 'velocity', require_velocity),
+        _legs(eff, order, 'effort', require_effort),
+    )
+
+
+def pose_from_cdr(data: bytes):
+    """(stamp_ns, frame_id, p (3,), R (3, 3)) of PoseStamped bytes, validated."""
+    try:
+        stamp, frame, v = _POSES(data)
+    except cdr.CdrError as exc:
+        raise MessageError(str(exc)) from None
+    p = _finite(v[:3], 'position')
+    return stamp, frame.decode(errors='replace'), p, _unit_quaternion(v[3:])
+
+
+def twist_from_cdr(data: bytes):
+    """(stamp_ns, frame_id, twist (6,)) of TwistStamped bytes; rejects NaN/Inf."""
+    try:
+        stamp, frame, v = _TWISTS(data)
+    except cdr.CdrError as exc:
+        raise MessageError(str(exc)) from None
+    return stamp, frame.decode(errors='replace'), _finite(v, 'twist')
+
+
+def reference_from_cdr(data: bytes):
+    """``reference_from_msg`` for the CDR bytes of a one-point MultiDOFJointTrajectory."""
+    try:
+        stamp, frame, names, points = _REFERENCES(data)
+    except cdr.CdrError as exc:
+        raise MessageError(str(exc)) from None
+    if len(points) != 1:
+        raise MessageError(f'reference must have exactly one point, got {len(points)}')
+    if names not in ([_PLATFORM_JOINT_B], []):
+        raise MessageError(f'reference joint_names must be [{PLATFORM_JOINT!r}], got {names}')
+    if frame not in (_BASE_FRAME_B, b''):
+        raise MessageError(f'reference frame_id must be {BASE_FRAME!r}, got {frame!r}')
+    transforms, velocities, accelerations, _ = points[0]
+    if transforms.shape[0] != 1:
+        raise MessageError(f'reference point needs one transform, got {transforms.shape[0]}')
+    t = transforms[0]
+    p = _finite(t[:3], 'translation')
+    R = _unit_quaternion(t[3:])
+    twist = _finite(velocities[0], 'velocity') if len(velocities) else np.zeros(6)
+    accel = _finite(accelerations[0], 'acceleration') if len(accelerations) else np.zeros(6)
+    return stamp, p, R, twist, accel
+
+
+class PoseWriter:
+    """PoseStamped / TwistStamped / reference / JointState bytes for the loop's publishers."""
+
+    def __init__(self, frame_id: str = BASE_FRAME):
+        self.pose = cdr.pose_stamped_encoder(frame_id)
+        self.twist = cdr.twist_stamped_encoder(frame_id)
+        self.reference = cdr.ReferenceEncoder(frame_id, PLATFORM_JOINT)
+        self._v7 = np.empty(7)
+
+    def pose_bytes(self, stamp_ns: int, p, R) -> bytes:
+        v = self._v7
+        v[:3] = p
+        v[3:] = matrix_to_quaternion(R)
+        return self.pose.encode(stamp_ns, v)
+
+    def twist_bytes(self, stamp_ns: int, twist) -> bytes:
+        return self.twist.encode(stamp_ns, twist)
+
+    def reference_bytes(self, stamp_ns: int, p, R, twist, accel) -> bytes:
+        return self.reference.encode(stamp_ns, p, matrix_to_quaternion(R), twist, accel)

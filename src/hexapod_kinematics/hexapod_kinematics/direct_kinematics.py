@@ -140,6 +140,12 @@ class NumpyBackend:
     def get_estimate(self) -> tuple[np.ndarray, np.ndarray]:
         return self.p.copy(), self.R.copy()
 
+    def twist_into(self, rho_dot: np.ndarray, out: np.ndarray) -> bool:
+        if not self.lu_valid or self.lu is None:
+            return False
+        out[:] = lapack.dgetrs(self.lu, self.piv, rho_dot)[0]
+        return True
+
     def _factor(self, legs) -> int:
         """LU of J⁻¹ at ``legs``; sign(det J⁻¹), or 0 if singular (same test as the kernel)."""
         J = inverse_jacobian_from_legs(legs)
@@ -279,6 +285,9 @@ class CompiledBackend:
 
     def solve_into(self, rho_m: np.ndarray) -> int:
         return _dkc.dk_solve(self.buf, np.ascontiguousarray(rho_m, dtype=float))
+
+    def twist_into(self, rho_dot: np.ndarray, out: np.ndarray) -> bool:
+        return _dkc.dk_twist(self.buf, rho_dot, out)
 
 
 def _compiled_entry_point(dispatcher, buf: np.ndarray, sample: np.ndarray):
@@ -446,6 +455,21 @@ class DirectKinematics:
         if code < 0:
             self._raise_input(code, leg_lengths)
         return code
+
+    def twist_into(self, leg_rates: np.ndarray, out: np.ndarray) -> bool:
+        """Hot path: the platform twist [V_C m/s, Ω rad/s] (6,) into ``out`` from the leg rates
+        ρ̇ (6,) m/s, W = (J⁻¹)⁻¹ ρ̇ with J⁻¹ factorised at the last converged result (Merlet
+        eq. 5.40 solved for W). False (``out`` untouched) if the last solve did not converge."""
+        rates = np.ascontiguousarray(leg_rates, dtype=float)
+        if rates.shape != (N_LEGS,) or not np.all(np.isfinite(rates)):
+            raise DKInputError(f'leg_rates: expected {N_LEGS} finite values, got {rates.tolist()}')
+        return self._impl.twist_into(rates, out)
+
+    def twist(self, leg_rates) -> np.ndarray:
+        """(6,) twist from leg rates at the last converged result (NaN if there is none)."""
+        out = np.full(N_LEGS, np.nan)
+        self.twist_into(leg_rates, out)
+        return out
 
     @staticmethod
     def _as_lengths(leg_lengths) -> np.ndarray:

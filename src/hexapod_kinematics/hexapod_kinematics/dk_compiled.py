@@ -465,6 +465,20 @@ def dk_solve(buf, rho_m):
 
 
 @njit(cache=True, error_model='numpy')
+def dk_twist(buf, rho_dot, out):
+    """Platform twist [V_C, Ω] from leg rates with the factorisation of J⁻¹ at the last converged
+    result (``dk_solve`` leaves it there): W = (J⁻¹)⁻¹ ρ̇. Returns False without a valid one."""
+    if buf[LU_VALID] == 0.0:
+        return False
+    for i in range(6):
+        buf[TMP + i] = rho_dot[i]
+    _lu_solve(buf, TMP)
+    for i in range(6):
+        out[i] = buf[TMP + i]
+    return True
+
+
+@njit(cache=True, error_model='numpy')
 def dk_solve_stream(buf, rho_stream, out_iterations, out_poses):
     """Warm-started solves of a (K, 6) stream in one compiled loop (benchmarks and tests).
 

@@ -310,3 +310,24 @@ def test_statics_round_trip_and_virtual_work(preset):
         force = (tau[:, None] * legs.directions).sum(axis=0)
         moment = np.cross(legs.platform_arms, tau[:, None] * legs.directions).sum(axis=0)
         assert_allclose(wrench, np.concatenate([force, moment]), atol=1e-9)
+
+
+def test_compiled_leg_motion_equals_the_numpy_reference():
+    from hexapod_kinematics.geometry import load_preset
+    from hexapod_kinematics.ik_compiled import LegMotion
+    from hexapod_kinematics.inverse_kinematics import leg_lengths as _lengths
+    from hexapod_kinematics.jacobian import inverse_jacobian as _jinv
+    from hexapod_kinematics.jacobian import leg_accelerations as _acc
+    from hexapod_kinematics.rotations import exp_so3 as _exp
+
+    rng = np.random.default_rng(11)
+    g = load_preset('inria_left_hand').geometry
+    motion = LegMotion(g)
+    for _ in range(200):
+        p = g.home_position + rng.uniform(-0.02, 0.02, 3)
+        R = _exp(rng.uniform(-0.3, 0.3, 3))
+        W, Wd = rng.standard_normal(6), rng.standard_normal(6)
+        lengths, rates, accel = motion(p, R, W, Wd)
+        np.testing.assert_allclose(lengths, _lengths(g, p, R), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(rates, _jinv(g, p, R) @ W, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(accel, _acc(g, p, R, W, Wd), rtol=0, atol=1e-12)

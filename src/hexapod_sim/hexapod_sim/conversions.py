@@ -3,6 +3,8 @@ hexapod_kinematics.conversions)."""
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
@@ -91,19 +93,61 @@ class MarkerBuilder:
         closed = [*range(6), 0]
         self.msg.markers[0].points = [_point(self.A[i]) for i in closed]
 
-    def update(self, t_ns: int, p: np.ndarray, R: np.ndarray) -> MarkerArray:
-        """The markers at pose (p, R)."""
+        # The moving points: platform outline (7), cylinders (12), rods (12).
+        for m, count in zip(self.msg.markers[1:], (7, 12, 12), strict=True):
+            m.points = [Point() for _ in range(count)]
+        self._template, self._stamps, self._floats = self._locate()
+
+    def _moving(self, p: np.ndarray, R: np.ndarray) -> np.ndarray:
+        """(31, 3) m: the platform outline, then cylinder and rod end points."""
         Bw = p + self.B @ R.T
-        for m in self.msg.markers:
-            ns_to_stamp(t_ns, m.header.stamp)
-        self.msg.markers[1].points = [_point(Bw[i]) for i in (*range(6), 0)]
         legs = Bw - self.A
         n = legs / np.linalg.norm(legs, axis=1)[:, None]
         split = self.A + self.cylinder_length * n
-        cyl, rod = [], []
-        for i in range(6):
-            cyl += [_point(self.A[i]), _point(split[i])]
-            rod += [_point(split[i]), _point(Bw[i])]
-        self.msg.markers[2].points = cyl
-        self.msg.markers[3].points = rod
+        cyl = np.empty((12, 3))
+        rod = np.empty((12, 3))
+        cyl[0::2], cyl[1::2] = self.A, split
+        rod[0::2], rod[1::2] = split, Bw
+        return np.vstack([Bw[[*range(6), 0]], cyl, rod])
+
+    def _locate(self):
+        """Serialise once with sentinel values and find where the stamps and moving points sit,
+        so ``encode`` writes only those bytes (MarkerArray serialisation is ~80 µs here)."""
+        from rclpy.serialization import serialize_message
+
+        points = [pt for m in self.msg.markers[1:] for pt in m.points]
+        sentinel = [1.2345e-200 * (i + 1) for i in range(3 * len(points))]  # distinct, odd values
+        for k, pt in enumerate(points):
+            pt.x, pt.y, pt.z = sentinel[3 * k : 3 * k + 3]
+        for k, m in enumerate(self.msg.markers):
+            m.header.stamp.sec, m.header.stamp.nanosec = 1_900_000_000 + k, 987_654_321
+        data = serialize_message(self.msg)
+        floats = np.array([data.find(np.float64(v).tobytes()) for v in sentinel])
+        stamps = [
+            data.find(struct.pack('<iI', 1_900_000_000 + k, 987_654_321))
+            for k in range(len(self.msg.markers))
+        ]
+        if min(floats) < 0 or min(stamps) < 0 or np.any(np.diff(floats[0::3]) <= 0):
+            raise RuntimeError('marker template: sentinel values not found')
+        return bytearray(data), stamps, floats
+
+    def encode(self, t_ns: int, p: np.ndarray, R: np.ndarray) -> bytes:
+        """CDR bytes of the markers at pose (p, R)."""
+        buf = self._template
+        sec, nanosec = divmod(int(t_ns), 1_000_000_000)
+        for at in self._stamps:
+            struct.pack_into('<iI', buf, at, sec, nanosec)
+        xyz = self._moving(p, R).ravel()
+        view = np.frombuffer(buf, np.uint8)
+        for k, at in enumerate(self._floats):
+            view[at : at + 8] = xyz[k : k + 1].view(np.uint8)
+        return bytes(buf)
+
+    def update(self, t_ns: int, p: np.ndarray, R: np.ndarray) -> MarkerArray:
+        """The markers at pose (p, R) as a message (tests, tools); the plant uses ``encode``."""
+        for m in self.msg.markers:
+            ns_to_stamp(t_ns, m.header.stamp)
+        points = [pt for m in self.msg.markers[1:] for pt in m.points]
+        for pt, v in zip(points, self._moving(p, R), strict=True):
+            pt.x, pt.y, pt.z = float(v[0]), float(v[1]), float(v[2])
         return self.msg

@@ -69,12 +69,16 @@ class LoopStats:
 
     # --- recording ------------------------------------------------------------------------
 
-    def loop(self, wall_ns: int, thread_cpu_ns: int) -> None:
-        """Call once per iteration of the plant's loop; detects stalls from the gap."""
+    def loop(self, wall_ns: int, thread_cpu_ns: int, expected_ns: int = 0) -> None:
+        """Call once per iteration of the plant's loop with the time it expected to be back
+        (``expected_ns``: the end of the sleep it asked for, or the previous iteration when it did
+        not sleep). A wake-up later than that by ``stall_threshold_ns`` with the thread mostly
+        idle is a stall."""
         if self._loop_wall:
-            gap = wall_ns - self._loop_wall
-            if gap >= self.stall_threshold_ns and thread_cpu_ns - self._loop_cpu < gap // 2:
-                self.stalls.append((self._loop_wall, wall_ns))
+            expected = max(expected_ns, self._loop_wall)
+            late = wall_ns - expected
+            if late >= self.stall_threshold_ns and thread_cpu_ns - self._loop_cpu < late // 2:
+                self.stalls.append((expected, wall_ns))
         self._loop_wall = wall_ns
         self._loop_cpu = thread_cpu_ns
 

@@ -365,3 +365,30 @@ def test_payload_in_config_changes_the_holding_forces(left_hand):
     for _ in range(100):
         heavy.step(f_light)  # too weak for the payload: it sinks
     assert heavy.position[2] < left_hand.geometry.home_position[2] - 1e-4
+
+
+def test_marker_bytes_equal_the_marker_message():
+    """The plant's MarkerArray fast path writes the same markers as the message path."""
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from hexapod_kinematics.geometry import load_preset
+    from hexapod_kinematics.rotations import exp_so3
+    from hexapod_sim.conversions import MarkerBuilder
+
+    g = load_preset('inria_left_hand').geometry
+    builder = MarkerBuilder(g.base_points, g.platform_points, 0.01, 0.25)
+    p, R = g.home_position + np.array([0.01, -0.02, 0.005]), exp_so3([0.1, -0.05, 0.2])
+    fast = deserialize_message(builder.encode(1_234_567_890, p, R), MarkerArray)
+    slow = builder.update(1_234_567_890, p, R)
+    assert len(fast.markers) == 4
+    for a, b in zip(fast.markers, slow.markers, strict=True):
+        assert (a.header.stamp.sec, a.header.stamp.nanosec) == (1, 234_567_890)
+        assert a.ns == b.ns and a.type == b.type
+        np.testing.assert_array_equal(
+            [[q.x, q.y, q.z] for q in a.points], [[q.x, q.y, q.z] for q in b.points]
+        )
+    np.testing.assert_allclose(
+        [fast.markers[1].points[0].x, fast.markers[1].points[0].z],
+        (p + R @ g.platform_points[0])[[0, 2]],
+    )

@@ -5,13 +5,16 @@ Inputs, all stamped with plant ticks: ``platform/pose_estimate`` + ``platform/tw
 watchdog and by ``hold``). Output: ``legs/effort_command`` (JointState effort, N), stamped with
 the measurement it answers, and ``controller/status``.
 
-Joining by stamp: the command for tick k is computed from the estimate of tick k and, in lockstep,
-the reference of tick k (it waits for it); in realtime the newest reference not after tick k is
-used. So no result depends on which process ran first.
+Joining by stamp: the command for tick k is computed from the estimate of tick k and the
+references of ticks k and k+1 (the force is held over [t_k, t_k+1], so the feed-forward is the
+interval's mean acceleration). In lockstep it waits for them, so no result depends on which
+process ran first; in realtime it takes the newest reference not after tick k, and only ever
+answers the newest estimate (a tick the loop fell behind on is not worth answering).
 
 Watchdog: after the first command, a measurement whose estimate or reference is older than its
 timeout switches to ``hold`` (legs held at their measured lengths, no direct kinematics needed);
 the hold is latched until ``controller/reset`` (std_srvs/Trigger) while the inputs are fresh.
+The loop path reads and writes CDR bytes (hexapod_kinematics.cdr).
 """
 
 from __future__ import annotations
@@ -29,12 +32,15 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from hexapod_control.computed_torque import MODES, ComputedTorqueController, Gains, HoldGains
 from hexapod_control.dynamics import build_model
+from hexapod_kinematics import cdr
 from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.geometry import LEG_NAMES
 from hexapod_kinematics.nodes.common import (
     COMMAND_QOS,
     LOOP_PUB_QOS,
     LOOP_SUB_QOS,
     ConfigError,
+    ThrottledLog,
     declare,
     declare_robot,
     describe,
@@ -51,12 +57,12 @@ class ControllerNode(Node):
         super().__init__('controller', **kwargs)
         preset = declare_robot(self)
         rate = declare(self, 'timing.rate', 1000.0, 'plant tick rate, Hz', 1.0, 100000.0)
+        self.period_ns = round(1e9 / rate)
         timing_mode = declare(self, 'timing.mode', 'lockstep', "'lockstep' or 'realtime'")
         self.mode = self.declare_parameter(
-            'controller.mode',
-            'computed_torque',
+            'controller.mode', 'computed_torque',
             describe(f'control law, one of {MODES}', read_only=False),
-        ).value
+        ).value  # fmt: skip
         if self.mode not in MODES:
             raise ConfigError(f'controller.mode must be one of {MODES}, got {self.mode!r}')
         model_kind = declare(
@@ -65,25 +71,21 @@ class ControllerNode(Node):
             'pinocchio',
             "dynamic model: 'pinocchio' (closed chain) or 'merlet' (book 9.3)",
         )
-        payload = (
-            declare(
-                self,
-                'model.payload_mass',
-                float(preset.payload.mass),
-                "the controller's own payload mass estimate, kg",
-                0.0,
-                1e5,
-            ),
-            declare(
-                self,
-                'model.payload_com',
-                [float(x) for x in preset.payload.com],
-                'payload centre of mass in the platform frame, m',
-            ),
+        payload_mass = declare(
+            self,
+            'model.payload_mass',
+            float(preset.payload.mass),
+            "the controller's own payload mass estimate, kg",
+            0.0,
+            1e5,
         )
-        self.model = build_model(
-            model_kind, preset, payload_mass=payload[0], payload_com=payload[1]
+        payload_com = declare(
+            self,
+            'model.payload_com',
+            [float(x) for x in preset.payload.com],
+            'payload centre of mass in the platform frame, m',
         )
+        self.model = build_model(model_kind, preset, payload_mass, payload_com)
         gains = Gains.critically_damped(
             declare(
                 self, 'controller.bandwidth', 20.0, 'closed-loop bandwidth (ζ = 1), Hz', 0.1, 200.0
@@ -106,8 +108,14 @@ class ControllerNode(Node):
             ),
         )
         hold = HoldGains(
-            declare(self, 'controller.hold_stiffness', 2.0e5, 'leg hold stiffness, N/m', 0.0, 1e9),
-            declare(self, 'controller.hold_damping', 2.0e3, 'leg hold damping, N·s/m', 0.0, 1e7),
+            declare(
+                self,
+                'controller.hold_bandwidth',
+                10.0,
+                'bandwidth of the leg hold (watchdog, hold mode), Hz',
+                0.1,
+                100.0,
+            )
         )
         force_limit = declare(
             self,
@@ -149,17 +157,9 @@ class ControllerNode(Node):
             "'auto' (wait in lockstep), 'true' or 'false'",
         )
         self.wait_for_reference = timing_mode == 'lockstep' if wait == 'auto' else wait == 'true'
-        self.status_period_ns = int(
-            1e9
-            * declare(
-                self,
-                'controller.status_period',
-                0.1,
-                'period of controller/status, s (sim)',
-                0.0,
-                60.0,
-            )
-        )
+        self.status_period_ns = int(1e9 * declare(
+            self, 'controller.status_period', 0.1, 'period of controller/status, s (sim)',
+            0.0, 60.0))  # fmt: skip
 
         self.poses: OrderedDict[int, tuple] = OrderedDict()
         self.twists: OrderedDict[int, np.ndarray] = OrderedDict()
@@ -172,30 +172,27 @@ class ControllerNode(Node):
         self.measurement = None
         self.counts = {'commands': 0, 'hold_commands': 0, 'rejected_inputs': 0, 'saturated': 0}
         self.last_status_ns = -(1 << 62)
-        self.command = cv.joint_state(0, effort=np.zeros(6))
+        self.encoder = cdr.JointStateEncoder(LEG_NAMES, position=False, velocity=False)
         self.status = DiagnosticStatus()
-        self.last_error = np.zeros(2)
+        self.log = ThrottledLog(self)
 
         self.pub = self.create_publisher(JointState, 'legs/effort_command', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'controller/status', COMMAND_QOS)
-        self.create_subscription(PoseStamped, 'platform/pose_estimate', self.on_pose, LOOP_SUB_QOS)
-        self.create_subscription(
-            TwistStamped, 'platform/twist_estimate', self.on_twist, LOOP_SUB_QOS
-        )
-        self.create_subscription(
-            MultiDOFJointTrajectory, 'platform/reference_safe', self.on_reference, LOOP_SUB_QOS
-        )
-        self.create_subscription(
-            JointState, 'legs/joint_states', self.on_joint_states, LOOP_SUB_QOS
-        )
+        for msg_type, topic, callback in (
+            (PoseStamped, 'platform/pose_estimate', self.on_pose),
+            (TwistStamped, 'platform/twist_estimate', self.on_twist),
+            (MultiDOFJointTrajectory, 'platform/reference_safe', self.on_reference),
+            (JointState, 'legs/joint_states', self.on_joint_states),
+        ):
+            self.create_subscription(msg_type, topic, callback, LOOP_SUB_QOS, raw=True)
         self.create_service(Trigger, 'controller/reset', self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
 
-    # --- inputs ---------------------------------------------------------------------------------
+    # --- inputs (CDR bytes) --------------------------------------------------------------------
 
-    def on_reference(self, msg) -> None:
+    def on_reference(self, data: bytes) -> None:
         try:
-            stamp, p, R, twist, accel = cv.reference_from_msg(msg)
+            stamp, p, R, twist, accel = cv.reference_from_cdr(data)
         except cv.MessageError as exc:
             self._reject(f'reference: {exc}')
             return
@@ -203,67 +200,70 @@ class ControllerNode(Node):
         self.latest_reference_ns = max(self.latest_reference_ns, stamp)
         self._try_answer()
 
-    def on_pose(self, msg: PoseStamped) -> None:
+    def on_pose(self, data: bytes) -> None:
         try:
-            p, R = cv.pose_from_msg(msg.pose)
+            stamp, _, p, R = cv.pose_from_cdr(data)
         except cv.MessageError as exc:
             self._reject(f'pose estimate: {exc}')
             return
-        _put(self.poses, cv.stamp_to_ns(msg.header.stamp), (p, R))
+        _put(self.poses, stamp, (p, R))
 
-    def on_twist(self, msg: TwistStamped) -> None:
+    def on_twist(self, data: bytes) -> None:
         try:
-            twist = cv.twist_from_msg(msg.twist)
+            stamp, _, twist = cv.twist_from_cdr(data)
         except cv.MessageError as exc:
             self._reject(f'twist estimate: {exc}')
             return
-        stamp = cv.stamp_to_ns(msg.header.stamp)
         _put(self.twists, stamp, twist)
         if stamp in self.poses:
             self.latest_estimate_ns = max(self.latest_estimate_ns, stamp)
         self._try_answer()
 
-    def on_joint_states(self, msg: JointState) -> None:
+    def on_joint_states(self, data: bytes) -> None:
         try:
-            stamp, lengths, rates, _ = cv.legs_from_joint_state(msg, require_velocity=True)
+            stamp, lengths, rates, _ = cv.legs_from_joint_state_cdr(data, require_velocity=True)
         except cv.MessageError as exc:
             self._reject(f'joint states: {exc}')
             return
         self.measurement = (stamp, lengths, rates)
-        if not self.started or stamp <= self.last_answered_ns:
+        if stamp <= self.last_answered_ns or not (self.started or self.mode == 'hold'):
             return
         if self.mode != 'hold':
             if stamp - self.latest_estimate_ns > self.estimate_timeout_ns:
-                self._enter_hold(
-                    f'estimate stale ({(stamp - self.latest_estimate_ns) * 1e-9:.3f} s)'
-                )
+                age = (stamp - self.latest_estimate_ns) * 1e-9
+                self._enter_hold(f'estimate stale ({age:.3f} s)')
             elif stamp - self.latest_reference_ns > self.reference_timeout_ns:
-                self._enter_hold(
-                    f'reference stale ({(stamp - self.latest_reference_ns) * 1e-9:.3f} s)'
-                )
+                age = (stamp - self.latest_reference_ns) * 1e-9
+                self._enter_hold(f'reference stale ({age:.3f} s)')
         if self.mode == 'hold':
             self._publish(stamp, self.core.hold(lengths, rates), hold=True)
 
-    # --- control --------------------------------------------------------------------------
+    # --- control -------------------------------------------------------------------------------
 
     def _try_answer(self) -> None:
         if self.mode == 'hold':
             return
-        # The oldest estimate not yet answered that has both parts.
-        for stamp in [s for s in self.twists if s > self.last_answered_ns and s in self.poses]:
-            ref = self._reference_for(stamp)
-            if ref is None:
-                return  # lockstep: wait for the reference of this tick
-            p, R = self.poses[stamp]
-            twist = self.twists[stamp]
-            p_d, R_d, twist_d, accel_d = ref
-            if self.mode == 'computed_torque':
-                tau = self.core.computed_torque(p, R, twist, p_d, R_d, twist_d, accel_d)
-            else:
-                tau = self.core.pd(p, R, twist, p_d, R_d, twist_d)
-            self.last_error[:] = (np.linalg.norm(p_d - p), 0.0)
-            self.started = True
-            self._publish(stamp, tau, hold=False)
+        # The newest estimate that has both parts and is not answered yet.
+        ready = [s for s in self.twists if s > self.last_answered_ns and s in self.poses]
+        if not ready:
+            return
+        stamp = ready[-1]
+        ref = self._reference_for(stamp)
+        following = self.references.get(stamp + self.period_ns)
+        if ref is None or (following is None and self.wait_for_reference):
+            return  # lockstep: wait for the references of this tick and the next
+        p, R = self.poses[stamp]
+        twist = self.twists[stamp]
+        p_d, R_d, twist_d, accel_d = ref
+        if following is not None:
+            # The force is held over [t_k, t_k+1]: feed forward the interval's mean acceleration.
+            accel_d = 0.5 * (accel_d + following[3])
+        if self.mode == 'computed_torque':
+            tau = self.core.computed_torque(p, R, twist, p_d, R_d, twist_d, accel_d)
+        else:
+            tau = self.core.pd(p, R, twist, p_d, R_d, twist_d)
+        self.started = True
+        self._publish(stamp, tau, hold=False)
 
     def _reference_for(self, stamp: int):
         ref = self.references.get(stamp)
@@ -279,11 +279,10 @@ class ControllerNode(Node):
         pose = self.poses[next(reversed(self.poses))] if self.poses else (None, None)
         self.core.engage_hold(lengths, *pose)
         self.get_logger().error(f'watchdog: holding the legs: {reason}')
-        self._publish_status(self.measurement[0], force=True)
+        self._publish_status(self.measurement[0])
 
     def _publish(self, stamp: int, tau: np.ndarray, hold: bool) -> None:
-        cv.joint_state(stamp, effort=tau, out=self.command)
-        self.pub.publish(self.command)
+        self.pub.publish(self.encoder.encode(stamp, effort=tau))
         self.last_answered_ns = stamp
         self.counts['commands'] += 1
         self.counts['hold_commands'] += int(hold)
@@ -298,28 +297,22 @@ class ControllerNode(Node):
 
     def _reject(self, reason: str) -> None:
         self.counts['rejected_inputs'] += 1
-        self.get_logger().warning(f'rejected input: {reason}', throttle_duration_sec=1.0)
+        self.log('warning', f'rejected input: {reason}')
 
-    def _publish_status(self, stamp: int, force: bool = False) -> None:
+    def _publish_status(self, stamp: int) -> None:
         level = 'ERROR' if self.mode == 'hold' and self.hold_reason else 'OK'
         message = f'hold: {self.hold_reason}' if level == 'ERROR' else self.mode
-        cv.diagnostic_status(
-            'controller',
-            level,
-            message,
-            {
-                'stamp_ns': stamp,
-                'mode': self.mode,
-                'saturated': self.core.saturated,
-                'position_error': float(self.last_error[0]),
-                **self.counts,
-            },
-            out=self.status,
-        )
+        e = self.core.error
+        values = {
+            'stamp_ns': stamp, 'mode': self.mode, 'saturated': self.core.saturated,
+            'position_error': float(np.linalg.norm(e[:3])),
+            'orientation_error': float(np.linalg.norm(e[3:])), **self.counts,
+        }  # fmt: skip
+        cv.diagnostic_status('controller', level, message, values, out=self.status)
         self.status_pub.publish(self.status)
         self.last_status_ns = stamp
 
-    # --- services and parameters -----------------------------------------------------------------
+    # --- services and parameters ---------------------------------------------------------------
 
     def on_reset(self, _request, response):
         if self.mode != 'hold':
@@ -333,8 +326,8 @@ class ControllerNode(Node):
         if not fresh:
             response.success, response.message = False, f'inputs still stale: {self.hold_reason}'
             return response
-        self.mode = self.get_parameter('controller.mode').value
-        self.mode = 'computed_torque' if self.mode == 'hold' else self.mode
+        configured = self.get_parameter('controller.mode').value
+        self.mode = 'computed_torque' if configured == 'hold' else configured
         self.hold_reason = ''
         self.core.release_hold()
         self.core.reset_integral()
@@ -343,18 +336,17 @@ class ControllerNode(Node):
 
     def on_parameters(self, params):
         for p in params:
-            if p.name == 'controller.mode':
-                if p.value not in MODES:
-                    return SetParametersResult(
-                        successful=False, reason=f'mode must be one of {MODES}'
-                    )
-                if p.value == 'hold':
-                    if self.measurement is not None:
-                        self.core.engage_hold(self.measurement[1])
-                else:
-                    self.core.release_hold()
-                    self.hold_reason = ''
-                self.mode = p.value
+            if p.name != 'controller.mode':
+                continue
+            if p.value not in MODES:
+                return SetParametersResult(successful=False, reason=f'mode must be one of {MODES}')
+            if p.value == 'hold':
+                if self.measurement is not None:
+                    self.core.engage_hold(self.measurement[1])
+            else:
+                self.core.release_hold()
+                self.hold_reason = ''
+            self.mode = p.value
         return SetParametersResult(successful=True)
 
 

@@ -30,6 +30,7 @@ from hexapod_control.trajectory_generator import (
     Waypoint,
 )
 from hexapod_control.trajectory_program import ProgramRunner, compile_program, load_program
+from hexapod_kinematics import cdr
 from hexapod_kinematics import conversions as cv
 from hexapod_kinematics.geometry import find_config_file
 from hexapod_kinematics.nodes.common import (
@@ -132,13 +133,15 @@ class TrajectoryNode(Node):
             )
         self.next_tick = None  # index of the next tick whose reference is not yet published
         self.last_command_stamp = 0
-        self.reference = None
+        self.writer = cv.PoseWriter()
+        self.sent: dict[int, bytes] = {}  # the last ticks' references, for repeated clocks
+        self.last_clock_tick = -1
         self.status = DiagnosticStatus()
         self.pub = self.create_publisher(
             MultiDOFJointTrajectory, 'platform/reference', LOOP_PUB_QOS
         )
         self.status_pub = self.create_publisher(DiagnosticStatus, 'trajectory/status', COMMAND_QOS)
-        self.create_subscription(Clock, '/clock', self.on_clock, LOOP_SUB_QOS)
+        self.create_subscription(Clock, '/clock', self.on_clock, LOOP_SUB_QOS, raw=True)
         self.create_subscription(
             PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QOS
         )
@@ -149,12 +152,15 @@ class TrajectoryNode(Node):
 
     # --- the tick -----------------------------------------------------------------------------
 
-    def on_clock(self, msg: Clock) -> None:
-        now_tick = cv.stamp_to_ns(msg.clock) // self.period_ns
+    def on_clock(self, data: bytes) -> None:
+        now_tick = cdr.read_clock(data) // self.period_ns
         if self.next_tick is None:
             self.next_tick = now_tick
-        elif now_tick + 1 < self.next_tick - 1:
-            return  # a repeated start tick or an old clock: already published ahead
+        elif now_tick <= self.last_clock_tick:  # a repeated tick (the plant's start handshake)
+            for k in (now_tick, now_tick + 1):
+                if k in self.sent:
+                    self.pub.publish(self.sent[k])
+        self.last_clock_tick = max(self.last_clock_tick, now_tick)
         while self.next_tick <= now_tick + 1:
             self._publish_tick(self.next_tick)
             self.next_tick += 1
@@ -170,10 +176,10 @@ class TrajectoryNode(Node):
                         f'program step {command.label} rejected: {result.reason}'
                     )
         s = self.generator.update(t)
-        self.reference = cv.reference_to_msg(
-            t_ns, s.position, s.rotation, s.twist, s.acceleration, self.reference
-        )
-        self.pub.publish(self.reference)
+        data = self.writer.reference_bytes(t_ns, s.position, s.rotation, s.twist, s.acceleration)
+        self.pub.publish(data)
+        self.sent[k] = data
+        self.sent.pop(k - 3, None)
 
     def _command_time(self, stamp_ns: int) -> float | None:
         """Commands start at the first tick not yet published (or later, if stamped later)."""

@@ -385,15 +385,25 @@ class GuardReport:
         out = [('verdict', self.describe()), ('bitmask', str(self.bitmask))]
         if self.status != kn.S_OK:
             return out
-        for layer in self.layers:
-            if not layer.enabled:
-                out.append((layer.name, 'disabled'))
+        # Only the worst slot of each layer is described: building every slot's Margin (the
+        # ``layers`` property) costs ~0.7 ms, too much for a 10 Hz status on a 1 kHz loop.
+        config, m, thr = self.config, self.margins, self.threshold
+        for name in LAYERS:
+            if name not in config.enabled:
+                out.append((name, 'disabled'))
                 continue
-            state = 'ok' if layer.ok else 'VIOLATED'
-            if layer.ok and layer.warn:
+            sl = LAYER_SLICES[name]
+            finite = np.isfinite(m[sl]) | (m[sl] < 0)
+            if not finite.any():
+                out.append((name, 'ok; worst nothing checked'))
+                continue
+            worst = margin_of(config, m, self.aux, worst_slot(config, m, name, thr), threshold=thr)
+            ok = bool(np.all(m[sl][finite] >= thr[sl][finite]))
+            warn = bool(np.any(m[sl][finite] < config.warn_band[sl][finite]))
+            state = 'ok' if ok else 'VIOLATED'
+            if ok and warn:
                 state = 'warn'
-            worst = layer.worst.describe() if layer.worst else 'nothing checked'
-            out.append((layer.name, f'{state}; worst {worst}'))
+            out.append((name, f'{state}; worst {worst.describe()}'))
         out.append(('det_inverse_jacobian_m3', f'{self.det_inverse_jacobian:.6g}'))
         out.append(('inverse_condition', f'{self.inverse_condition:.6g}'))
         out.append(('sigma_min', f'{self.aux[kn.X_SIGMA_MIN]:.6g}'))

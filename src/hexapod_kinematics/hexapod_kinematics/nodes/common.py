@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import time
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -69,9 +70,10 @@ def describe(
     high: float | None = None,
     integer: bool = False,
     read_only: bool = True,
+    dynamic: bool = False,
 ) -> ParameterDescriptor:
     """ParameterDescriptor with a description (with its unit) and an optional range."""
-    d = ParameterDescriptor(description=description, read_only=read_only)
+    d = ParameterDescriptor(description=description, read_only=read_only, dynamic_typing=dynamic)
     if low is not None and high is not None:
         if integer:
             d.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
@@ -83,9 +85,34 @@ def describe(
 
 
 def declare(node: Node, name: str, default, description: str, low=None, high=None):
-    """Declare one parameter and return its value (checked against the range when given)."""
+    """Declare one parameter and return its value (checked against the range when given).
+
+    A float parameter also takes an integer in a params file (``timing.rate: 500``), and a float
+    list takes integers; anything else of the wrong type is a ``ConfigError`` naming it.
+    """
     integer = isinstance(default, int) and not isinstance(default, bool)
-    value = node.declare_parameter(name, default, describe(description, low, high, integer)).value
+    numeric = isinstance(default, float) or (
+        isinstance(default, list) and default and all(isinstance(x, float) for x in default)
+    )
+    try:
+        value = node.declare_parameter(
+            name,
+            default,
+            describe(
+                description,
+                None if numeric else low,
+                None if numeric else high,
+                integer,
+                dynamic=numeric,
+            ),
+        ).value
+    except Exception as exc:  # rclpy's parameter exceptions are not ValueErrors
+        raise ConfigError(f'parameter {name}: {exc}') from None
+    if numeric:
+        try:
+            value = [float(x) for x in value] if isinstance(default, list) else float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f'parameter {name}: expected a number, got {value!r}') from None
     if low is not None and high is not None and not (low <= value <= high):
         raise ConfigError(f'parameter {name} = {value} outside [{low}, {high}]')
     return value
@@ -150,6 +177,37 @@ def declare_robot(node: Node) -> RobotPreset:
     return dataclasses.replace(preset, geometry=geometry)
 
 
+class ThrottledLog:
+    """Log a message at most once per ``period`` s (wall clock), per level.
+
+    rclpy's ``throttle_duration_sec`` still inspects the caller's stack frame on every call
+    (~70 µs here), which is too much on a 1 kHz path; this checks the time first. Suppressed
+    messages are counted and the count goes into the next one.
+    """
+
+    def __init__(self, node: Node, period: float = 1.0):
+        self.logger = node.get_logger()
+        self.period = float(period)
+        self.last: dict[str, float] = {}
+        self.suppressed: dict[str, int] = {}
+
+    def __call__(self, level: str, message: str) -> None:
+        now = time.monotonic()
+        if now - self.last.get(level, -1e9) < self.period:
+            self.suppressed[level] = self.suppressed.get(level, 0) + 1
+            return
+        self.last[level] = now
+        n = self.suppressed.pop(level, 0)
+        text = f'{message} (+{n} similar suppressed)' if n else message
+        # One call site per severity: rclpy refuses two severities from the same line.
+        if level == 'error':
+            self.logger.error(text)
+        elif level == 'warning':
+            self.logger.warning(text)
+        else:
+            self.logger.info(text)
+
+
 # --- executors and main() ---------------------------------------------------------------------
 
 EXECUTORS = ('events', 'single')
@@ -188,6 +246,29 @@ def parse_executor(argv: Sequence[str]) -> tuple[str, list[str]]:
     return known.executor, rest
 
 
+GC_THRESHOLDS = (50_000, 50, 100)
+"""Generation-0 threshold raised from Python's 700 allocations: the loop allocates small
+temporaries at ~10 kHz, and with the default every tick or two pays for a collection (and, now
+and then, a multi-millisecond one of the older generations). Measured in the composed 1 kHz loop
+here: deadline misses 913 -> 327 and p99 latency 11 ms -> 1.8 ms in back-to-back runs."""
+
+
+def tune_garbage_collector(thresholds=GC_THRESHOLDS) -> None:
+    """Collect and freeze what start-up allocated (never scanned again), then raise the
+    thresholds. ``HEXAPOD_GC=default`` keeps Python's defaults; ``HEXAPOD_GC=a,b,c`` sets them."""
+    import gc
+    import os
+
+    setting = os.environ.get('HEXAPOD_GC', '')
+    if setting == 'default':
+        return
+    if setting:
+        thresholds = tuple(int(x) for x in setting.split(','))
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(*thresholds)
+
+
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
     """The Jazzy ``main()`` of one node: init, build, spin, and a clean shutdown on SIGINT/SIGTERM.
 
@@ -206,6 +287,7 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
             raise ConfigError(str(exc)) from None
         executor = make_executor(kind)
         executor.add_node(node)
+        tune_garbage_collector()
         if hasattr(node, 'run'):
             node.run(executor)
         else:

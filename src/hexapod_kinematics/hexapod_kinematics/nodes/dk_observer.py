@@ -19,12 +19,12 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
 from hexapod_kinematics import conversions as cv
-from hexapod_kinematics.direct_kinematics import DirectKinematics
-from hexapod_kinematics.jacobian import platform_twist
+from hexapod_kinematics.direct_kinematics import CONVERGED, REASONS, DirectKinematics
 from hexapod_kinematics.nodes.common import (
     COMMAND_QOS,
     LOOP_PUB_QOS,
     LOOP_SUB_QOS,
+    ThrottledLog,
     declare,
     declare_robot,
     run_node,
@@ -89,11 +89,14 @@ class DirectKinematicsObserver(Node):
             )
         )
         self.last_stamp = -1
+        self.log = ThrottledLog(self)
         self.last_status_ns = -(1 << 62)
         self.last_level = ''
         self.window = _Window()
-        self.pose_msg = PoseStamped()
-        self.twist_msg = TwistStamped()
+        self.writer = cv.PoseWriter()
+        self.twist = np.zeros(6)
+        # Staleness needs "now": the node's clock when it runs on sim time (/clock), else off.
+        self.clocked = bool(self.get_parameter('use_sim_time').value)
         self.status_msg = DiagnosticStatus()
         self.pose_pub = self.create_publisher(PoseStamped, 'platform/pose_estimate', LOOP_PUB_QOS)
         self.twist_pub = self.create_publisher(
@@ -101,44 +104,44 @@ class DirectKinematicsObserver(Node):
         )
         self.status_pub = self.create_publisher(DiagnosticStatus, 'observer/status', COMMAND_QOS)
         self.create_subscription(
-            JointState, 'legs/joint_states', self.on_joint_states, LOOP_SUB_QOS
+            JointState, 'legs/joint_states', self.on_joint_states, LOOP_SUB_QOS, raw=True
         )
 
-    def on_joint_states(self, msg: JointState) -> None:
+    def on_joint_states(self, data: bytes) -> None:
         try:
-            stamp, lengths, rates, _ = cv.legs_from_joint_state(msg, require_velocity=True)
+            stamp, lengths, rates, _ = cv.legs_from_joint_state_cdr(data, require_velocity=True)
         except cv.MessageError as exc:
-            self._fail(cv.stamp_to_ns(msg.header.stamp), 'rejected', f'bad measurement: {exc}')
+            self._fail(self.last_stamp, 'rejected', f'bad measurement: {exc}')
             return
         if stamp < self.last_stamp:
             self._fail(
                 stamp, 'rejected', f'out-of-order stamp {stamp} ns < last {self.last_stamp} ns'
             )
             return
-        if self.stale_timeout_ns:
+        if self.stale_timeout_ns and self.clocked:
             now = self.get_clock().now().nanoseconds
             if now - stamp > self.stale_timeout_ns:
                 self._fail(
                     stamp, 'rejected', f'stale measurement: {(now - stamp) * 1e-9:.3f} s old'
                 )
                 return
-        result = self.solver.solve(lengths)
-        if not result.converged:
-            self._fail(stamp, result.reason, f'direct kinematics failed: {result.reason}', result)
+        code = self.solver.solve_into(lengths)
+        if code != CONVERGED:
+            self._fail(stamp, REASONS[code], f'direct kinematics failed: {REASONS[code]}')
             return
         self.last_stamp = stamp
-        twist = platform_twist(self.preset.geometry, result.position, result.rotation, rates)
-        cv.pose_stamped(result.position, result.rotation, stamp, out=self.pose_msg)
-        cv.twist_stamped(twist, stamp, out=self.twist_msg)
-        self.pose_pub.publish(self.pose_msg)
-        self.twist_pub.publish(self.twist_msg)
-        self.window.add(result)
+        self.solver.twist_into(rates, self.twist)
+        self.pose_pub.publish(
+            self.writer.pose_bytes(stamp, self.solver.out_position, self.solver.out_rotation)
+        )
+        self.twist_pub.publish(self.writer.twist_bytes(stamp, self.twist))
+        self.window.add(self.solver)
         if self.last_level != 'OK' or stamp - self.last_status_ns >= self.status_period_ns:
-            self._publish_status(stamp, 'OK', 'converged', result)
+            self._publish_status(stamp, 'OK', 'converged', self.solver)
 
     def _fail(self, stamp: int, reason: str, message: str, result=None) -> None:
         self.window.failures += 1
-        self.get_logger().warning(message, throttle_duration_sec=1.0)
+        self.log('warning', message)
         self._publish_status(stamp, 'ERROR', message, result, reason)
 
     def _publish_status(self, stamp, level, message, result=None, reason='converged') -> None:
@@ -147,10 +150,10 @@ class DirectKinematicsObserver(Node):
             'stamp_ns': stamp,
             'converged': level == 'OK',
             'reason': reason,
-            'iterations': result.iterations if result is not None else -1,
-            'residual': result.residual if result is not None else math.nan,
-            'certified_radius': result.certified_radius if result is not None else math.nan,
-            'assembly_mode_sign': result.assembly_mode_sign if result is not None else 0,
+            'iterations': result.out_iterations if result is not None else -1,
+            'residual': result.out_residual if result is not None else math.nan,
+            'certified_radius': result.out_certified_radius if result is not None else math.nan,
+            'assembly_mode_sign': result.out_assembly_mode_sign if result is not None else 0,
             'window_solves': w.solves,
             'window_iterations_max': w.iterations_max,
             'window_residual_max': w.residual_max,
@@ -177,12 +180,14 @@ class _Window:
         self.residual_max = 0.0
         self.radius_min = math.inf
 
-    def add(self, result) -> None:
+    def add(self, solver) -> None:
+        """Fold in the solver's last converged output."""
+        out = solver.output
         self.solves += 1
-        self.iterations_max = max(self.iterations_max, result.iterations)
-        self.residual_max = max(self.residual_max, result.residual)
-        if np.isfinite(result.certified_radius):
-            self.radius_min = min(self.radius_min, result.certified_radius)
+        self.iterations_max = max(self.iterations_max, int(out[12]))
+        self.residual_max = max(self.residual_max, float(out[13]))
+        if out[15] == out[15]:  # not NaN
+            self.radius_min = min(self.radius_min, float(out[15]))
 
 
 def main(args=None) -> int:

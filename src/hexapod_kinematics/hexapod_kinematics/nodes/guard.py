@@ -30,6 +30,7 @@ from hexapod_kinematics.nodes.common import (
     LATCHED_QOS,
     LOOP_PUB_QOS,
     LOOP_SUB_QOS,
+    ThrottledLog,
     declare,
     declare_robot,
     run_node,
@@ -44,6 +45,8 @@ class GuardNode(Node):
         super().__init__('guard', **kwargs)
         preset = declare_robot(self)
         self.config = GuardConfig.from_preset(preset)
+        rate = declare(self, 'timing.rate', 1000.0, 'plant tick rate, Hz', 1.0, 100000.0)
+        self.period_ns = round(1e9 / rate)
         g = preset.geometry
         self.guard = RuntimeGuard(
             self.config,
@@ -65,8 +68,10 @@ class GuardNode(Node):
         self.reference_pose = (g.home_position, g.home_rotation)
         self.last_state_ns = -(1 << 62)
         self.last_signature = None
-        self.out = None
+        self.writer = cv.PoseWriter()
+        self.sent: dict[int, bytes] = {}  # the last answers, for a repeated tick
         self.passed = 0
+        self.log = ThrottledLog(self)
         self.substituted = 0
         self.pub = self.create_publisher(
             MultiDOFJointTrajectory, 'platform/reference_safe', LOOP_PUB_QOS
@@ -76,37 +81,51 @@ class GuardNode(Node):
             DiagnosticStatus, 'guard/validation', COMMAND_QOS
         )
         self.create_subscription(
-            MultiDOFJointTrajectory, 'platform/reference', self.on_reference, LOOP_SUB_QOS
+            MultiDOFJointTrajectory,
+            'platform/reference',
+            self.on_reference,
+            LOOP_SUB_QOS,
+            raw=True,
         )
-        self.create_subscription(PoseStamped, 'platform/pose_estimate', self.on_pose, LOOP_SUB_QOS)
+        self.create_subscription(
+            PoseStamped, 'platform/pose_estimate', self.on_pose, LOOP_SUB_QOS, raw=True
+        )
         self.create_subscription(PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS)
         self.create_service(Trigger, 'guard/reset', self.on_reset)
 
-    def on_pose(self, msg: PoseStamped) -> None:
+    def on_pose(self, data: bytes) -> None:
         try:
-            p, R = cv.pose_from_msg(msg.pose)
+            stamp, _, p, R = cv.pose_from_cdr(data)
         except cv.MessageError:
             return  # the observer reports its own failures
-        self.measured = (cv.stamp_to_ns(msg.header.stamp), p, R)
+        self.measured = (stamp, p, R)
 
-    def on_reference(self, msg: MultiDOFJointTrajectory) -> None:
-        stamp = cv.stamp_to_ns(msg.header.stamp)
-        self.last_reference_ns = max(self.last_reference_ns, stamp)
+    def on_reference(self, data: bytes) -> None:
         try:
-            _, p, R, twist, accel = cv.reference_from_msg(msg)
+            stamp, p, R, twist, accel = cv.reference_from_cdr(data)
             sample = PathSample(p, R, twist, accel)
         except cv.MessageError as exc:
-            self.get_logger().error(f'malformed reference: {exc}', throttle_duration_sec=1.0)
-            sample = None
+            # A malformed reference is an input fault: the guard brakes from the last safe one.
+            self.log('error', f'malformed reference: {exc}')
+            stamp = self.last_reference_ns + self.period_ns
+            nan = np.full(6, np.nan)
+            sample = PathSample(nan[:3], np.full((3, 3), np.nan), nan, nan)
+        if stamp <= self.last_reference_ns and stamp in self.sent:
+            self.pub.publish(self.sent[stamp])  # a repeated tick: the same answer again
+            return
+        self.last_reference_ns = max(self.last_reference_ns, stamp)
         measured = None
         if self.measured is not None and self.measured[0] <= stamp:
             measured = (self.measured[1], self.measured[2])
         safe, state = self.guard.update(stamp * 1e-9, sample, measured)
         if safe is not None:
-            self.out = cv.reference_to_msg(
-                stamp, safe.position, safe.rotation, safe.twist, safe.acceleration, self.out
+            data = self.writer.reference_bytes(
+                stamp, safe.position, safe.rotation, safe.twist, safe.acceleration
             )
-            self.pub.publish(self.out)
+            self.pub.publish(data)
+            self.sent[stamp] = data
+            if len(self.sent) > 4:
+                del self.sent[min(self.sent)]
             self.reference_pose = (safe.position, safe.rotation)
             if state.mode == 'passing':
                 self.passed += 1

@@ -12,13 +12,15 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
+from hexapod_kinematics import cdr
 from hexapod_kinematics import conversions as cv
-from hexapod_kinematics.inverse_kinematics import leg_kinematics
-from hexapod_kinematics.jacobian import inverse_jacobian_from_legs, leg_accelerations
+from hexapod_kinematics.geometry import LEG_NAMES
+from hexapod_kinematics.ik_compiled import LegMotion
 from hexapod_kinematics.nodes.common import (
     COMMAND_QOS,
     LOOP_PUB_QOS,
     LOOP_SUB_QOS,
+    ThrottledLog,
     declare,
     declare_robot,
     run_node,
@@ -35,29 +37,34 @@ class InverseKinematicsNode(Node):
         self.status_period_ns = int(
             1e9
             * declare(
-                self, 'status_period', 0.5, 'period of ik/status when all is well, s', 0.0, 60.0
+                self, 'ik.status_period', 0.5, 'period of ik/status when all is well, s', 0.0, 60.0
             )
         )
-        self.out = None
+        self.motion = LegMotion(self.geometry)
+        self.encoder = cdr.LegsReferenceEncoder(LEG_NAMES)
         self.status = DiagnosticStatus()
         self.last_status_ns = -(1 << 62)
         self.published = 0
+        self.log = ThrottledLog(self)
         self.rejected = 0
         self.last_reason = ''
         self.pub = self.create_publisher(JointTrajectory, 'legs/reference', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'ik/status', COMMAND_QOS)
         self.create_subscription(
-            MultiDOFJointTrajectory, 'platform/reference_safe', self.on_reference, LOOP_SUB_QOS
+            MultiDOFJointTrajectory,
+            'platform/reference_safe',
+            self.on_reference,
+            LOOP_SUB_QOS,
+            raw=True,
         )
 
-    def on_reference(self, msg: MultiDOFJointTrajectory) -> None:
+    def on_reference(self, data: bytes) -> None:
         try:
-            stamp, p, R, twist, accel = cv.reference_from_msg(msg)
+            stamp, p, R, twist, accel = cv.reference_from_cdr(data)
         except cv.MessageError as exc:
             self._reject(0, f'malformed reference: {exc}')
             return
-        legs = leg_kinematics(self.geometry, p, R)
-        rho = legs.lengths
+        rho, rates, accelerations = self.motion(p, R, twist, accel)
         g = self.geometry
         outside = np.nonzero((rho < g.leg_length_min) | (rho > g.leg_length_max))[0]
         if outside.size:
@@ -68,10 +75,7 @@ class InverseKinematicsNode(Node):
                 f'[{g.leg_length_min[i]:.6f}, {g.leg_length_max[i]:.6f}] m',
             )
             return
-        rates = inverse_jacobian_from_legs(legs) @ twist
-        accelerations = leg_accelerations(g, p, R, twist, accel)
-        self.out = cv.legs_reference_to_msg(stamp, rho, rates, accelerations, self.out)
-        self.pub.publish(self.out)
+        self.pub.publish(self.encoder.encode(stamp, rho, rates, accelerations))
         self.published += 1
         if stamp - self.last_status_ns >= self.status_period_ns:
             self._status(stamp, 'OK', 'references passed on')
@@ -79,7 +83,7 @@ class InverseKinematicsNode(Node):
     def _reject(self, stamp: int, reason: str) -> None:
         self.rejected += 1
         self.last_reason = reason
-        self.get_logger().warning(reason, throttle_duration_sec=1.0)
+        self.log('warning', reason)
         self._status(stamp, 'ERROR', reason)
 
     def _status(self, stamp: int, level: str, message: str) -> None:

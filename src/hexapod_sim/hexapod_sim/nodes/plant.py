@@ -29,6 +29,7 @@ the end of ``timing.duration``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -43,12 +44,15 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from hexapod_kinematics import cdr
 from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.geometry import LEG_NAMES
 from hexapod_kinematics.nodes.common import (
     COMMAND_QOS,
     LOOP_PUB_QOS,
     LOOP_SUB_QOS,
     ConfigError,
+    ThrottledLog,
     declare,
     declare_robot,
     run_node,
@@ -124,7 +128,7 @@ class PlantNode(Node):
             1e9
             * declare(
                 self,
-                'command_timeout',
+                'plant.command_timeout',
                 0.05,
                 'no command for this long (sim) engages the brake, s',
                 1e-4,
@@ -133,13 +137,13 @@ class PlantNode(Node):
         )
         p0 = declare(
             self,
-            'initial_position',
+            'plant.initial_position',
             preset.geometry.home_position.tolist(),
             'initial position of the platform origin C, m, base frame',
         )
         zxz = declare(
             self,
-            'initial_orientation_zxz',
+            'plant.initial_orientation_zxz',
             [0.0, 0.0, 0.0],
             "initial orientation, the book's z-x-z Euler angles (psi, theta, phi), rad",
         )
@@ -182,9 +186,7 @@ class PlantNode(Node):
         try:
             config = PlantConfig(
                 dt=self.period_ns * 1e-9,
-                integrator=declare(
-                    self, 'integrator', 'semi_implicit_euler', f'one of {INTEGRATORS}'
-                ),
+                integrator=declare(self, 'plant.integrator', 'rk4', f'one of {INTEGRATORS}'),
                 force_max=declare(
                     self,
                     'actuator.force_max',
@@ -234,42 +236,60 @@ class PlantNode(Node):
         self.diag_period_ns = round(
             1e9
             * declare(
-                self, 'diagnostics_period', 0.5, 'period of /diagnostics, s (sim)', 0.01, 60.0
+                self,
+                'plant.diagnostics_period',
+                0.5,
+                '/diagnostics period, s (sim)',
+                0.01,
+                60.0,
             )
         )
         self.markers_period_ns = round(
             1e9
             * declare(
                 self,
-                'markers_period',
+                'plant.markers_period',
                 0.05,
                 'period of visualization/markers, s (sim; 0: off)',
                 0.0,
                 60.0,
             )
         )
+        self.trace_path = declare(
+            self, 'plant.trace_path', '', 'write per-tick wall times (npz) for timing analysis'
+        )
         self.summary_path = declare(
-            self, 'summary_path', '', 'write the loop statistics of the run to this JSON file'
+            self,
+            'plant.summary_path',
+            '',
+            'write the run loop statistics to this JSON file',
         )
 
         self.stats = LoopStats(self.period_ns)
+        self._window_first = 0
+        self._totals = dict.fromkeys(
+            ('ticks', 'answered', 'misses', 'misses_in_stalls', 'skipped'), 0
+        )
         self.command = self.sim.applied_forces.copy()
         self.command_tick = -1
         self.last_command_stamp = 0
         self.k_pub = -1
         self.k_ready = 0  # the state for this tick is integrated
         self.rejected = 0
+        self.brake_engagements = 0
+        self.log = ThrottledLog(self)
         self.last_rejection = ''
         self.next_diag_ns = 0
         self.next_markers_ns = 0
         self.finished = False
         self.running = False  # False during the start handshake
         self.handshake_answer_ns = 0  # the latest answer to tick 0 during the handshake
+        self.record_wait_ns = 5_000_000_000  # the most the start waits for the recorder's matches
         self._closed = False
 
-        self.clock_msg = Clock()
-        self.js_msg = cv.joint_state(0)
-        self.truth_msg = PoseStamped()
+        self.clock_bytes = cdr.ClockEncoder()
+        self.js_bytes = cdr.JointStateEncoder(LEG_NAMES)
+        self.writer = cv.PoseWriter()
         self.clock_pub = self.create_publisher(Clock, '/clock', LOOP_PUB_QOS)
         self.js_pub = self.create_publisher(JointState, 'legs/joint_states', LOOP_PUB_QOS)
         self.truth_pub = self.create_publisher(PoseStamped, 'platform/pose_truth', LOOP_PUB_QOS)
@@ -281,7 +301,9 @@ class PlantNode(Node):
             float(preset.limits.get('leg_radius', 0.01)),
             float(np.min(preset.geometry.leg_length_min)) * 0.5,
         )
-        self.create_subscription(JointState, 'legs/effort_command', self.on_command, LOOP_SUB_QOS)
+        self.create_subscription(
+            JointState, 'legs/effort_command', self.on_command, LOOP_SUB_QOS, raw=True
+        )
 
         self.recorder = None
         if declare(self, 'recording.enabled', True, 'record the graph to an MCAP file'):
@@ -316,12 +338,11 @@ class PlantNode(Node):
     # --- publishing a tick ------------------------------------------------------------------
 
     def _send(self, publisher, msg) -> None:
-        if self.recorder is None:
-            publisher.publish(msg)
-            return
-        data = serialize_message(msg)
+        """Publish a message (or its CDR bytes) and hand the same bytes to the recorder."""
+        data = msg if isinstance(msg, bytes) else serialize_message(msg)
         publisher.publish(data)
-        self.recorder.record_own(publisher, data=data)
+        if self.recorder is not None:
+            self.recorder.record_own(publisher, data=data)
 
     def _publish_tick(self, k: int, due_ns: int) -> None:
         t_ns = k * self.period_ns
@@ -332,20 +353,22 @@ class PlantNode(Node):
             and self.command_tick >= 0
             and not self.sim.brake_engaged
         ):
-            self.get_logger().error(f'no command for {silent * 1e-9:.3f} s: brake engaged')
+            self.log('error', f'no command for {silent * 1e-9:.3f} s: brake engaged')
             self.sim.set_brake(True)
+            self.brake_engagements += 1
         lengths, rates, forces = self.sim.measure()
-        self._send(self.clock_pub, sc.clock(t_ns, self.clock_msg))
-        cv.joint_state(t_ns, lengths, rates, forces, out=self.js_msg)
+        self._send(self.clock_pub, self.clock_bytes.encode(t_ns))
+        js = self.js_bytes.encode(t_ns, lengths, rates, forces)
         t_pub = pc()
-        self._send(self.js_pub, self.js_msg)
+        self._send(self.js_pub, js)
         self.stats.tick(k, due_ns or t_pub, t_pub)
-        cv.pose_stamped(self.sim.position, self.sim.rotation, t_ns, out=self.truth_msg)
-        self._send(self.truth_pub, self.truth_msg)
+        self._send(
+            self.truth_pub, self.writer.pose_bytes(t_ns, self.sim.position, self.sim.rotation)
+        )
         if self.markers_period_ns and t_ns >= self.next_markers_ns:
             self.next_markers_ns = t_ns + self.markers_period_ns
             self._send(
-                self.markers_pub, self.markers.update(t_ns, self.sim.position, self.sim.rotation)
+                self.markers_pub, self.markers.encode(t_ns, self.sim.position, self.sim.rotation)
             )
         if self.duration_ns and t_ns >= self.duration_ns:
             self.finished = True
@@ -357,10 +380,12 @@ class PlantNode(Node):
 
     # --- commands ---------------------------------------------------------------------------
 
-    def on_command(self, msg: JointState) -> None:
+    def on_command(self, data: bytes) -> None:
         t_rcv = pc()
         try:
-            stamp, effort = sc.effort_command_from_msg(msg)
+            stamp, _, _, effort = cv.legs_from_joint_state_cdr(
+                data, require_position=False, require_effort=True
+            )
         except cv.MessageError as exc:
             self._reject(f'bad command: {exc}')
             return
@@ -379,7 +404,7 @@ class PlantNode(Node):
             self.command_tick = k
             self.last_command_stamp = stamp
             if self.sim.brake_engaged:
-                self.get_logger().info('commands resumed: brake released')
+                self.log('info', 'commands resumed: brake released')
                 self.sim.set_brake(False)
         if first and k == self.k_pub and self.k_ready == k and self.running:
             self._step(k, effort)
@@ -390,9 +415,7 @@ class PlantNode(Node):
     def _reject(self, reason: str) -> None:
         self.rejected += 1
         self.last_rejection = reason
-        self.get_logger().warning(
-            f'{reason}; holding the previous command', throttle_duration_sec=1.0
-        )
+        self.log('warning', f'{reason}; holding the previous command')
 
     # --- the loop ---------------------------------------------------------------------------
 
@@ -424,7 +447,8 @@ class PlantNode(Node):
         With recording on, the answer only counts once the recorder has subscribed to every topic
         that has a publisher and each subscription is matched, so the log starts complete.
         """
-        deadline = pc() + self.start_timeout_ns
+        started = pc()
+        deadline = started + self.start_timeout_ns
         next_send = 0
         ready_since = 0  # the first tick-0 publication made while the recorder was ready
         while rclpy.ok(context=self.context):
@@ -434,9 +458,15 @@ class PlantNode(Node):
                     'no command for tick 0: starting without the loop closed'
                 )
                 break
-            ready = self.recorder is None or (
-                not self.recorder.discover() and self.recorder.matched()
-            )
+            ready = self.recorder is None
+            if not ready:
+                new, unmatched = self.recorder.discover(), self.recorder.unmatched()
+                ready = not new and not unmatched
+                if not ready and now - started > self.record_wait_ns:
+                    # A publisher seen in the graph but gone (e.g. a node of a previous run still
+                    # in discovery): do not wait for it forever.
+                    self.log('warning', f'starting with recorder topics unmatched: {unmatched}')
+                    ready = True
             if not ready:
                 ready_since = 0
             elif ready_since and self.handshake_answer_ns > ready_since:
@@ -458,10 +488,12 @@ class PlantNode(Node):
         if not self.finished and self.k_pub == 0:
             self.stats.close_tick(0, None)
             self._publish_tick(1, 0)
-        while rclpy.ok(context=self.context) and not self.finished:
+        ok = self.context.ok  # 1.8 µs a call (a lock): checked every 64 iterations;
+        n = 0  # spin_once raises ExternalShutdownException on SIGINT/SIGTERM anyway
+        while not self.finished and (n & 63 or ok()):
+            n += 1
             executor.spin_once(timeout_sec=0.002)
             k = self.k_pub
-            self.stats.loop(pc(), thread_cpu())
             if self.k_ready <= k and pc() - self.stats.published[k] > self.lockstep_timeout_ns:
                 self.stats.close_tick(k, None)
                 self._step(k, self.command)
@@ -474,12 +506,18 @@ class PlantNode(Node):
         origin = pc()  # tick 1 is due one period from now
         k = 1
         busy = self.busy_wait_ns
-        while rclpy.ok(context=self.context) and not self.finished:
+        ok = self.context.ok
+        n = 0
+        wake = 0
+        while not self.finished and (n & 63 or ok()):
+            n += 1
             now = pc()
-            self.stats.loop(now, thread_cpu())
+            self.stats.loop(now, thread_cpu(), wake)
             due = origin + k * P
             rem = due - now
+            wake = 0
             if rem > busy:
+                wake = now + rem - busy
                 executor.spin_once(timeout_sec=(rem - busy) * 1e-9)
                 continue
             if rem > 0:
@@ -511,10 +549,23 @@ class PlantNode(Node):
             self._send(self.diag_pub, sc.diagnostic_array(t_ns, [self._status(t_ns)]))
 
     def _status(self, t_ns: int, final: bool = False) -> DiagnosticStatus:
+        # The whole run's statistics only at the end (O(ticks)); in between, the window since
+        # the last status, added to running totals, so a status costs the same at t = 1 h.
         n = self.stats.decided
-        window = max(1, round(self.diag_period_ns / self.period_ns))
-        total = self.stats.summary()
-        s = total if final else self.stats.summary(max(0, n - window), n)
+        s = self.stats.summary(self._window_first, n)
+        self._window_first = n
+        for key in self._totals:
+            self._totals[key] += getattr(s, key)
+        if final:
+            total = self.stats.summary()
+        else:
+            total = dataclasses.replace(
+                s,
+                **self._totals,
+                latency_p50_us=s.latency_p50_us,
+                latency_p99_us=s.latency_p99_us,
+                latency_max_us=s.latency_max_us,
+            )
         level = 'OK'
         message = f'{self.mode}: {total.ticks} ticks, {total.misses} misses'
         if self.sim.brake_engaged:
@@ -535,14 +586,17 @@ class PlantNode(Node):
                 'misses_in_stalls': total.misses_in_stalls,
                 'skipped_ticks': total.skipped,
                 'vm_stalls': total.stalls,
+                # the whole run in the final status, else the window since the last one
                 'latency_p50_us': total.latency_p50_us,
                 'latency_p99_us': total.latency_p99_us,
                 'latency_max_us': total.latency_max_us,
+                'final': final,
                 'window_latency_p50_us': s.latency_p50_us,
                 'window_latency_p99_us': s.latency_p99_us,
                 'window_misses': s.misses,
                 'rate_hz': 1e9 / self.period_ns,
                 'brake': self.sim.brake_engaged,
+                'brake_engagements': self.brake_engagements,
                 'closure_error': self.sim.closure_error(),
                 'rejected_commands': self.rejected,
                 'last_rejection': self.last_rejection,
@@ -576,6 +630,16 @@ class PlantNode(Node):
             )
             if self.summary_path:
                 Path(self.summary_path).write_text(json.dumps(summary, indent=1, default=float))
+            if self.trace_path:
+                n = self.stats.decided
+                np.savez_compressed(
+                    self.trace_path,
+                    due=np.asarray(self.stats.due[:n]),
+                    published=np.asarray(self.stats.published[:n]),
+                    answered=np.asarray(self.stats.answered[:n]),
+                    missed=np.asarray(self.stats.missed[:n]),
+                    stalls=np.asarray(self.stats.stalls),
+                )
         if self.recorder is not None:
             self.recorder.close()
             self.get_logger().info(f'log finalised: {self.log_path}')

@@ -318,10 +318,10 @@ class TopicRecorder:
             new.append(topic)
         return new
 
-    def matched(self) -> bool:
-        """True when every recording subscription is matched with a publisher (so nothing sent
-        from now on is lost to discovery)."""
-        return all(sub.get_publisher_count() > 0 for sub in self._subscriptions.values())
+    def unmatched(self) -> list[str]:
+        """Recorded topics whose subscription has no matched publisher yet: once this is empty,
+        nothing sent from now on is lost to discovery."""
+        return [t for t, sub in self._subscriptions.items() if sub.get_publisher_count() == 0]
 
     def _skip(self, topic: str, why: str) -> None:
         self._skipped.add(topic)

@@ -1,0 +1,270 @@
+"""The closed loop of DESIGN.md's graph, as real executables over DDS (issue 4).
+
+trajectory -> (guard) -> ik -> controller <- dk_observer <- plant, started by the venv launcher
+(``bringup``) or node by node, in lockstep with ideal sensors, read back from the plant's MCAP.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from rosgraph_msgs.msg import Clock
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from hexapod_control.bringup import write_overrides
+from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.geometry import load_preset
+from hexapod_kinematics.inverse_kinematics import leg_lengths
+from hexapod_kinematics.nodes.common import COMMAND_QOS, make_executor
+from hexapod_kinematics.rotations import euler_zxz_to_matrix, matrix_to_quaternion
+from hexapod_sim.mcap_log import LogReader
+from hexapod_sim.nodes.recording import deserialize
+
+pytestmark = pytest.mark.system
+PRESET = load_preset('inria_left_hand')
+HOME = PRESET.geometry.home_position
+PARAMS = Path(__file__).resolve().parents[1] / 'config' / 'hexapod.yaml'
+
+CIRCLE = textwrap.dedent("""\
+    start_time: 0.2
+    steps:
+      - circle:
+          center: [0.0, 0.0, 0.536]
+          radius: 0.015
+          tilt_deg: 12.0
+          tilt_azimuth_deg: 30.0
+          period: 1.3
+          turns: 2
+          ramp: 0.5
+          wobble_deg: 4.0
+          torsion_deg: 3.0
+          waypoint_dt: 0.01
+    """)
+
+
+def _program(tmp_path, text, name='program.yaml'):
+    path = tmp_path / name
+    path.write_text(text)
+    return str(path)
+
+
+def _messages(log, topic):
+    return [deserialize(m) for m in LogReader(log).messages(topics=[topic])]
+
+
+def test_demo_trajectory_is_tracked_within_10um(graph):
+    m = graph.run(program='demo_program.yaml', duration=7.0, without=('guard',))
+    assert m['tracking_samples'] >= 7000
+    assert m['position_error_rms_m'] <= 10e-6, m
+    assert m['orientation_error_rms_rad'] <= 1e-4, m
+    assert m['deadline_misses'] == 0, m
+    assert m['dk_iterations_max'] <= 4
+
+
+def test_computed_torque_beats_pd_tenfold_on_the_fast_circle(graph, tmp_path):
+    program = _program(tmp_path, CIRCLE)
+    runs = {}
+    for mode in ('computed_torque', 'pd'):
+        runs[mode] = graph.run(
+            program=program,
+            duration=3.5,
+            without=('guard',),
+            layout='composed',
+            sets=(f'controller:controller.mode={mode}',),
+            name=mode,
+        )
+    ct, pd = runs['computed_torque'], runs['pd']
+    ratio = pd['position_error_rms_m'] / ct['position_error_rms_m']
+    assert ratio >= 10.0, (ct['position_error_rms_m'], pd['position_error_rms_m'])
+    assert pd['orientation_error_rms_rad'] / ct['orientation_error_rms_rad'] >= 10.0
+
+
+def test_payload_mismatch_of_20_percent_stays_within_100um(graph):
+    # The plant carries 1 kg that the controller's own model believes is 0.8 kg.
+    m = graph.run(
+        program='demo_program.yaml',
+        duration=7.0,
+        without=('guard',),
+        layout='composed',
+        sets=('plant:payload.mass=1.0', 'controller:model.payload_mass=0.8'),
+    )
+    assert m['position_error_rms_m'] <= 100e-6, m
+    assert m['position_error_max_m'] <= 500e-6, m
+
+
+def test_two_lockstep_runs_give_the_same_effort_stream(graph):
+    logs = []
+    for i in range(2):
+        logs.append(
+            graph.start(
+                program='demo_program.yaml', duration=2.5, without=('guard',), name=f'det{i}'
+            )
+        )
+        assert graph.wait() == 0
+    streams = []
+    for log in logs:
+        cmds = _messages(log, '/hexapod/legs/effort_command')
+        streams.append({cv.stamp_to_ns(c.header.stamp): np.asarray(c.effort) for c in cmds})
+    a, b = streams
+    assert len(a) >= 2500 and set(a) == set(b)
+    worst = max(np.abs(a[s] - b[s]).max() for s in a)
+    assert worst <= 1e-9, f'the runs differ by {worst} N'
+    assert max(np.abs(v).max() for v in a.values()) > 1.0  # a real stream, not zeros
+
+
+def test_killing_the_observer_holds_within_50ms(node_processes, tmp_path, rclpy_context, spin):
+    log = tmp_path / 'kill.mcap'
+    overrides = write_overrides(
+        {
+            'trajectory': {'trajectory.program': 'demo_program.yaml'},
+            'plant': {
+                'timing.duration': 2.5,
+                'recording.path': str(log),
+                'timing.lockstep_timeout': 0.05,
+            },
+        }
+    )
+    common = [
+        '--ros-args',
+        '-r',
+        '__ns:=/hexapod',
+        '--params-file',
+        str(PARAMS),
+        '--params-file',
+        str(overrides),
+        '-r',
+        'platform/reference_safe:=platform/reference',
+    ]
+    for name in ('dk_observer', 'controller', 'ik', 'trajectory', 'plant'):
+        node_processes.start(name, [name, *common])
+    probe = rclpy.create_node('probe', context=rclpy_context)
+    ex = make_executor('events', context=rclpy_context)
+    ex.add_node(probe)
+    sim = [0]
+    probe.create_subscription(
+        Clock, '/clock', lambda m: sim.__setitem__(0, cv.stamp_to_ns(m.clock)), 10
+    )
+    try:
+        assert spin(ex, lambda: sim[0] >= 1_300_000_000, timeout=180), 'the run did not start'
+        observer = next(p for n, p, _ in node_processes.procs if n == 'dk_observer')
+        os.killpg(observer.pid, signal.SIGKILL)
+        plant = next(p for n, p, _ in node_processes.procs if n == 'plant')
+        assert spin(ex, lambda: plant.poll() is not None, timeout=120), 'plant did not finish'
+        assert plant.returncode == 0, node_processes.output('plant')[-3000:]
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
+    estimates = _messages(log, '/hexapod/platform/pose_estimate')
+    last_estimate = max(cv.stamp_to_ns(e.header.stamp) for e in estimates)
+    statuses = _messages(log, '/hexapod/controller/status')
+    holds = [
+        int(cv.status_values(s)['stamp_ns'])
+        for s in statuses
+        if cv.status_values(s).get('mode') == 'hold'
+    ]
+    assert holds, 'the controller never went to hold'
+    delay = (min(holds) - last_estimate) * 1e-9
+    assert 0.0 < delay <= 0.050, f'hold {delay * 1e3:.1f} ms after the last estimate'
+    g = PRESET.geometry
+    truth = _messages(log, '/hexapod/platform/pose_truth')
+    after = [t for t in truth if cv.stamp_to_ns(t.header.stamp) >= last_estimate]
+    assert len(after) > 500
+    for t in truth:
+        p, R = cv.pose_from_msg(t.pose)
+        rho = leg_lengths(g, p, R)  # independent IK of the true pose
+        assert np.all(rho >= g.leg_length_min) and np.all(rho <= g.leg_length_max), rho
+    p_end = cv.pose_from_msg(after[-1].pose)[0]
+    p_kill = cv.pose_from_msg(after[0].pose)[0]
+    assert np.linalg.norm(p_end - p_kill) < 2e-3, 'the held platform drifted'
+
+
+class Client:
+    """A user: sends commands over topics, reads trajectory/status."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('client', namespace='hexapod', context=context)
+        self.ex = make_executor('events', context=context)
+        self.ex.add_node(self.node)
+        self.sim = 0
+        self.statuses = []
+        self.node.create_subscription(Clock, '/clock', self._clock, 10)
+        self.node.create_subscription(
+            DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QOS
+        )
+        self.pose_pub = self.node.create_publisher(
+            PoseStamped, 'platform/target_pose', COMMAND_QOS
+        )
+        self.traj_pub = self.node.create_publisher(
+            MultiDOFJointTrajectory, 'platform/trajectory', COMMAND_QOS
+        )
+
+    def _clock(self, msg):
+        self.sim = cv.stamp_to_ns(msg.clock)
+
+    def kinds(self):
+        return [cv.status_values(s)['kind'] for s in self.statuses]
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+
+
+def test_commands_over_topics_are_validated_and_tracked(graph, rclpy_context, spin, tmp_path):
+    log = graph.start(duration=4.0, without=('guard',), layout='processes')
+    client = Client(rclpy_context)
+    try:
+        assert spin(
+            client.ex,
+            lambda: client.sim >= 200_000_000 and client.pose_pub.get_subscription_count() > 0,
+            timeout=180,
+        )
+        target = HOME + np.array([0.008, -0.006, 0.01])
+        R_target = euler_zxz_to_matrix(0.3, 0.12, -0.3)
+        bad = PoseStamped()
+        bad.header.frame_id = 'world'
+        bad.pose.orientation.w = 1.0
+        client.pose_pub.publish(bad)
+        nan = cv.pose_stamped(target, R_target, 0)
+        nan.pose.position.x = float('nan')
+        client.pose_pub.publish(nan)
+        client.pose_pub.publish(cv.pose_stamped(target, R_target, 0))
+        assert spin(client.ex, lambda: client.kinds().count('done') >= 1, timeout=120), (
+            client.kinds()
+        )
+        kinds = client.kinds()
+        assert kinds.count('rejected') >= 2 and 'accepted' in kinds, kinds
+        rejections = [s.message for s in client.statuses if s.level == DiagnosticStatus.ERROR]
+        assert any('frame_id' in r for r in rejections), rejections
+        # waypoints: a small square in 1.2 s, back at the target
+        traj = MultiDOFJointTrajectory()
+        traj.header.frame_id = cv.BASE_FRAME
+        traj.joint_names = [cv.PLATFORM_JOINT]
+        for i, (dx, dy) in enumerate([(0.004, 0), (0.004, 0.004), (0, 0.004), (0, 0)], start=1):
+            pt = MultiDOFJointTrajectoryPoint()
+            pt.transforms = [cv.transform_to_msg(target + np.array([dx, dy, 0.0]), R_target)]
+            pt.time_from_start = cv.ns_to_duration(i * 300_000_000)
+            traj.points.append(pt)
+        client.traj_pub.publish(traj)
+        assert spin(client.ex, lambda: client.kinds().count('done') >= 2, timeout=120), (
+            client.kinds()
+        )
+        assert graph.wait() == 0
+    finally:
+        client.close()
+    truth = _messages(log, '/hexapod/platform/pose_truth')
+    p, R = cv.pose_from_msg(truth[-1].pose)
+    np.testing.assert_allclose(p, target, atol=20e-6)
+    q = matrix_to_quaternion(R)
+    assert abs(abs(q @ matrix_to_quaternion(R_target)) - 1.0) < 1e-8
+    from hexapod_sim.report import compute_metrics
+
+    m = compute_metrics(log)
+    assert m['position_error_rms_m'] <= 10e-6, m
