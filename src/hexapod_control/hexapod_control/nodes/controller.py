@@ -173,6 +173,7 @@ class ControllerNode(Node):
         self.counts = {'commands': 0, 'hold_commands': 0, 'rejected_inputs': 0, 'saturated': 0}
         self.last_status_ns = -(1 << 62)
         self.encoder = cdr.JointStateEncoder(LEG_NAMES, position=False, velocity=False)
+        self.last_command: bytes | None = None
         self.status = DiagnosticStatus()
         self.log = ThrottledLog(self)
 
@@ -214,6 +215,11 @@ class ControllerNode(Node):
         except cv.MessageError as exc:
             self._reject(f'twist estimate: {exc}')
             return
+        if stamp == self.last_answered_ns and self.last_command is not None:
+            # A repeated tick (the plant's start handshake republishes tick 0 until it is
+            # answered): the same answer again, not a new computation.
+            self.pub.publish(self.last_command)
+            return
         _put(self.twists, stamp, twist)
         if stamp in self.poses:
             self.latest_estimate_ns = max(self.latest_estimate_ns, stamp)
@@ -226,6 +232,9 @@ class ControllerNode(Node):
             self._reject(f'joint states: {exc}')
             return
         self.measurement = (stamp, lengths, rates)
+        if stamp == self.last_answered_ns and self.mode == 'hold' and self.last_command:
+            self.pub.publish(self.last_command)  # a repeated tick: the same answer again
+            return
         if stamp <= self.last_answered_ns or not (self.started or self.mode == 'hold'):
             return
         if self.mode != 'hold':
@@ -282,7 +291,8 @@ class ControllerNode(Node):
         self._publish_status(self.measurement[0])
 
     def _publish(self, stamp: int, tau: np.ndarray, hold: bool) -> None:
-        self.pub.publish(self.encoder.encode(stamp, effort=tau))
+        self.last_command = self.encoder.encode(stamp, effort=tau)
+        self.pub.publish(self.last_command)
         self.last_answered_ns = stamp
         self.counts['commands'] += 1
         self.counts['hold_commands'] += int(hold)
