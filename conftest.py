@@ -51,15 +51,27 @@ def ros_domain():
         yield domain
 
 
-@pytest.fixture
-def ros_env(ros_domain):
-    """The full environment for child node processes on this test's domain."""
+def _env_for(domain: int) -> dict:
     env = dict(os.environ)  # the ROS wheels need the whole environment (LD_LIBRARY_PATH re-exec)
-    env['ROS_DOMAIN_ID'] = str(ros_domain)
+    env['ROS_DOMAIN_ID'] = str(domain)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
     env.pop('RMW_IMPLEMENTATION', None)
     return env
+
+
+@pytest.fixture
+def ros_env(ros_domain):
+    """The full environment for child node processes on this test's domain."""
+    return _env_for(ros_domain)
+
+
+@pytest.fixture
+def second_ros_env(ros_domain):
+    """The environment of a second private domain (e.g. to replay a run into a fresh graph)."""
+    with _private_domain() as domain:
+        assert domain != ros_domain
+        yield _env_for(domain)
 
 
 class NodeProcesses:

@@ -183,3 +183,60 @@ def _omega(R1, R2, dt):
     from hexapod_kinematics.rotations import log_so3
 
     return log_so3(R2 @ R1.T) / dt
+
+
+def test_a_measurement_stale_against_sim_time_gets_a_status_and_no_pose(
+    node_processes, rclpy_context, spin
+):
+    """On sim time the observer compares each stamp with /clock: older than stale_timeout is
+    refused (a leg-length sample that sat in a queue must not become the pose of 'now')."""
+    from rosgraph_msgs.msg import Clock
+
+    node_processes.start(
+        'dk_observer',
+        [
+            'dk_observer',
+            '--ros-args',
+            '-r',
+            '__ns:=/hexapod',
+            '-p',
+            'use_sim_time:=true',
+            '-p',
+            'observer.stale_timeout:=0.01',
+            '-p',
+            'observer.status_period:=0.0',
+        ],
+    )
+    probe = Probe(rclpy_context)
+    clock = probe.node.create_publisher(Clock, '/clock', 10)
+    try:
+        _wait_matched(probe, spin, node_processes)
+        assert spin(probe.executor, lambda: clock.get_subscription_count() > 0, timeout=30)
+        g = PRESET.geometry
+        rho = leg_lengths(g, g.home_position, g.home_rotation)
+        now = 5_000_000_000
+        # the clock must have reached the node before the measurements it judges
+        fresh = now - 5_000_000  # 5 ms old: inside the timeout
+        for _ in range(200):
+            clock.publish(Clock(clock=cv.ns_to_stamp(now)))
+            probe.pub.publish(cv.joint_state(fresh, rho, np.zeros(6), None))
+            if spin(probe.executor, lambda: fresh in probe.poses, timeout=0.05):
+                break
+        assert fresh in probe.poses, [s.message for s in probe.statuses]
+        now += 1_000_000_000
+        clock.publish(Clock(clock=cv.ns_to_stamp(now)))
+        spin(probe.executor, lambda: False, timeout=0.5)
+        stale = now - 200_000_000  # newer than the last accepted stamp, but 0.2 s old
+        probe.pub.publish(cv.joint_state(stale, rho, np.zeros(6), None))
+
+        def reported():
+            return any(
+                s.level == DiagnosticStatus.ERROR and 'stale measurement' in s.message
+                for s in probe.statuses
+            )
+
+        assert spin(probe.executor, reported, timeout=10), [s.message for s in probe.statuses]
+        assert stale not in probe.poses
+        node_processes.assert_alive()
+    finally:
+        probe.close()
