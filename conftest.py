@@ -8,9 +8,7 @@ domain, so parallel sessions and CI runs on one host do not cross-talk) and LOCA
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -19,59 +17,30 @@ from pathlib import Path
 
 import pytest
 
-DOMAIN_LOCK_DIR = Path('/tmp/hexapod-ros-domains')
+from hexapod_control.ros_domain import domain_env, private_domain
+
 BIN = Path(sys.prefix) / 'bin'
-
-
-@contextlib.contextmanager
-def _private_domain():
-    DOMAIN_LOCK_DIR.mkdir(parents=True, exist_ok=True)
-    candidates = list(range(1, 233))
-    random.Random(os.getpid() ^ time.time_ns()).shuffle(candidates)
-    for domain in candidates:
-        fd = os.open(DOMAIN_LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        try:
-            yield domain
-        finally:
-            fcntl.flock(fd, fcntl.LOCK_UN)
-            os.close(fd)
-        return
-    raise RuntimeError('no free ROS domain id in 1..232')
 
 
 @pytest.fixture
 def ros_domain():
     """A ROS_DOMAIN_ID (int) held by this test alone."""
-    with _private_domain() as domain:
+    with private_domain() as domain:
         yield domain
-
-
-def _env_for(domain: int) -> dict:
-    env = dict(os.environ)  # the ROS wheels need the whole environment (LD_LIBRARY_PATH re-exec)
-    env['ROS_DOMAIN_ID'] = str(domain)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['PYTHONUNBUFFERED'] = '1'
-    env.pop('RMW_IMPLEMENTATION', None)
-    return env
 
 
 @pytest.fixture
 def ros_env(ros_domain):
     """The full environment for child node processes on this test's domain."""
-    return _env_for(ros_domain)
+    return domain_env(ros_domain)
 
 
 @pytest.fixture
 def second_ros_env(ros_domain):
     """The environment of a second private domain (e.g. to replay a run into a fresh graph)."""
-    with _private_domain() as domain:
+    with private_domain() as domain:
         assert domain != ros_domain
-        yield _env_for(domain)
+        yield domain_env(domain)
 
 
 class NodeProcesses:

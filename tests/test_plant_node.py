@@ -237,3 +237,53 @@ def test_realtime_mode_runs_on_the_wall_clock(node_processes, rclpy_context, spi
         assert int(values['deadline_misses']) < int(values['ticks'])
     finally:
         probe.close()
+
+
+def test_sigkill_loses_only_the_last_chunk_of_the_plant_log(
+    node_processes, rclpy_context, spin, tmp_path
+):
+    """The plant writes its log in the loop's slack (deferred writer, 64 KiB chunks closed by
+    size or after 1 s of wall time): killed with SIGKILL, every message it published and every
+    command it received more than a chunk interval before the kill is readable."""
+    import signal
+    import time
+
+    from hexapod_sim.mcap_log import LogTruncatedWarning
+
+    sent_at = {}  # stamp -> wall time the probe answered it
+
+    def policy(t, *_):
+        sent_at[round(t * 1e9)] = time.monotonic()
+        return HOLD
+
+    probe = Probe(rclpy_context, policy)
+    try:
+        log = _start_plant(
+            node_processes, tmp_path, '-p', 'timing.mode:=realtime', '-p', 'timing.duration:=60.0'
+        )
+        assert spin(probe.executor, lambda: len(probe.sent) >= 3000, timeout=120)
+        killed = time.monotonic()
+        node_processes.stop('plant', signal.SIGKILL)
+    finally:
+        probe.close()
+    with pytest.warns(LogTruncatedWarning):
+        reader = LogReader(log)
+    with reader:
+        assert reader.truncated
+        commands = [
+            cv.stamp_to_ns(deserialize(m).header.stamp)
+            for m in reader.messages(topics=['/hexapod/legs/effort_command'])
+        ]
+        joints = [
+            cv.stamp_to_ns(deserialize(m).header.stamp)
+            for m in reader.messages(topics=['/hexapod/legs/joint_states'])
+        ]
+    old = sorted(s for s, t in sent_at.items() if t < killed - 1.5)
+    assert len(old) > 500
+    assert set(old) <= set(commands), 'a command older than the open chunk was lost'
+    # the plant's own messages: everything it published before the commands above (a realtime
+    # tick it overslept is simulated but not published, so the probe's receipts are the truth)
+    received = {cv.stamp_to_ns(m.header.stamp) for m in probe.received}
+    assert {s for s in received if s <= old[-1]} <= set(joints)
+    running = [j for j in joints if j > 0]  # tick 0 repeats during the start handshake
+    assert running == sorted(set(running))

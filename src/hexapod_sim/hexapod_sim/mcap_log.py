@@ -311,6 +311,11 @@ class LogWriter:
         builds the records, closes chunks by size and age, and compresses them. Inline
         (False), a write costs ~5 µs and the write that closes a 1 MiB chunk blocks for the
         compression, 2-12 ms here: too long for a 1 kHz loop.
+    deferred : bool
+        Only without ``background``: :meth:`write` queues (as in background mode) and the owner
+        writes the queue into the file when it has time, with :meth:`flush_if_due`. For a loop
+        that has slack every tick (the plant): no second thread contending for the GIL, and
+        with small chunks (64 KiB: ~0.5 ms to close) no call blocks for long.
     switch_interval_s : float or None
         The writer thread holds the GIL while it builds records (~4 µs a message); with
         CPython's default 5 ms switch interval a loop thread waking up could wait that long for
@@ -332,8 +337,11 @@ class LogWriter:
         custom_data: Mapping[str, str] | None = None,
         library: str = LIBRARY,
         background: bool = True,
+        deferred: bool = False,
         switch_interval_s: float | None = 2e-4,
     ):
+        if deferred and background:
+            raise LogError('deferred writing is for background=False')
         if compression not in _COMPRESSION:
             raise LogError(
                 f'compression must be one of {sorted(_COMPRESSION)}, got {compression!r}'
@@ -380,6 +388,7 @@ class LogWriter:
         self._error: BaseException | None = None
         self._pending: collections.deque = collections.deque()
         self._thread: threading.Thread | None = None
+        self._queued = bool(background or deferred)  # write() appends to _pending
         if background:
             if switch_interval_s is not None and sys.getswitchinterval() > switch_interval_s:
                 sys.setswitchinterval(switch_interval_s)
@@ -482,7 +491,7 @@ class LogWriter:
             data,
             log_time_ns if publish_time_ns is None else publish_time_ns,
         )
-        if self._thread is not None:
+        if self._queued:
             self._pending.append(item)  # deque.append is atomic: no lock on the hot path
         else:
             with self._lock:

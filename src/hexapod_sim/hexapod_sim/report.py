@@ -335,27 +335,37 @@ TABLE_ROWS = (
 )
 
 
-def format_table(metrics: dict[str, Any]) -> str:
-    """The metrics as an aligned text table ("n/a" for absent values)."""
-    lines = [
-        f'log: {metrics["file"]}  ({metrics["duration_s"]:.3f} s, '
-        f'{metrics["message_count"]} messages'
+def _describe_log(metrics: dict[str, Any]) -> str:
+    return (
+        f'{metrics["file"]}  ({metrics["duration_s"]:.3f} s, {metrics["message_count"]} messages'
         + (', TRUNCATED' if metrics['truncated'] else '')
         + f'; reference: {metrics["reference_topic"] or "none"})'
-    ]
+    )
+
+
+def _cell(value, fmt: str) -> str:
+    if value is None:
+        return 'n/a'
+    return f'{int(value)}' if fmt == 'd' else format(value, fmt)
+
+
+def format_columns(columns: dict[str, dict[str, Any]]) -> str:
+    """Several runs' metrics side by side, one column per ``{name: metrics}`` ("n/a" if absent)."""
+    names = list(columns)
+    lines = [f'{name}: {_describe_log(m)}' for name, m in columns.items()]
     width = max(len(r[0]) for r in TABLE_ROWS)
-    lines.append(f'{"metric":<{width}}  {"value":>14}  unit')
-    lines.append(f'{"-" * width}  {"-" * 14}  ----')
+    col = max(14, *(len(n) for n in names))
+    lines.append(f'{"metric":<{width}}  ' + '  '.join(f'{n:>{col}}' for n in names) + '  unit')
+    lines.append(f'{"-" * width}  ' + '  '.join('-' * col for _ in names) + '  ----')
     for label, key, unit, fmt in TABLE_ROWS:
-        v = metrics.get(key)
-        if v is None:
-            text = 'n/a'
-        elif fmt == 'd':
-            text = f'{int(v)}'
-        else:
-            text = format(v, fmt)
-        lines.append(f'{label:<{width}}  {text:>14}  {unit}')
+        cells = '  '.join(f'{_cell(columns[n].get(key), fmt):>{col}}' for n in names)
+        lines.append(f'{label:<{width}}  {cells}  {unit}'.rstrip())
     return '\n'.join(lines)
+
+
+def format_table(metrics: dict[str, Any]) -> str:
+    """One run's metrics as an aligned text table ("n/a" for absent values)."""
+    return format_columns({'value': metrics}).replace('value: ', 'log: ', 1)
 
 
 def _scale(max_value: float | None, units: Sequence[tuple[float, str]]) -> tuple[float, str]:

@@ -60,7 +60,11 @@ class FakeSimClock:
         return self.t
 
 
-def test_recorder_over_dds(rclpy_context, spin, tmp_path):
+@pytest.mark.parametrize('polled', [False, True], ids=['callbacks', 'polled'])
+def test_recorder_over_dds(rclpy_context, spin, tmp_path, polled):
+    """Both ways of receiving: executor callbacks, and polled (the plant's: the recorder's node
+    is in no executor; ``drain``/``maintain`` take what is waiting, the deferred writer writes
+    it in ``flush_if_due``)."""
     import rclpy
 
     pub_node = rclpy.create_node('probe', namespace='hexapod', context=rclpy_context)
@@ -80,11 +84,32 @@ def test_recorder_over_dds(rclpy_context, spin, tmp_path):
     )
     own_pub = rec_node.create_publisher(PoseStamped, '/hexapod/platform/own', 10)
     clock = FakeSimClock()
-    writer = LogWriter(tmp_path / 'rec.mcap')
-    ex = _executor(rclpy_context, pub_node, rec_node)
+    if polled:
+        writer = LogWriter(tmp_path / 'rec.mcap', background=False, deferred=True)
+        ex = _executor(rclpy_context, pub_node)
+    else:
+        writer = LogWriter(tmp_path / 'rec.mcap')
+        ex = _executor(rclpy_context, pub_node, rec_node)
     rec = TopicRecorder(
-        rec_node, writer, 'hexapod', discovery_period=0.1, clock=clock, own=[own_pub]
+        rec_node,
+        writer,
+        'hexapod',
+        discovery_period=0.1,
+        clock=clock,
+        own=[own_pub],
+        polled=polled,
     )
+
+    def spin(executor, predicate, timeout, _spin=spin):
+        def step():
+            if polled:
+                rec.drain()
+                rec.maintain(time.monotonic_ns())
+                writer.flush_if_due()
+            return predicate()
+
+        return _spin(executor, step, timeout)
+
     want = {
         '/hexapod/guard/state',
         '/hexapod/platform/pose_truth',
@@ -116,6 +141,8 @@ def test_recorder_over_dds(rclpy_context, spin, tmp_path):
             outside.publish(String(data='not recorded'))
             late.publish(m)
         ex.spin_once(timeout_sec=0.0)
+    if polled:  # nothing is taken until the owner drains: all 300 wait in the queue
+        assert writer.topic_counts()['/hexapod/platform/pose_truth'] == 0
     assert spin(ex, lambda: writer.topic_counts()['/hexapod/platform/pose_truth'] == 300, 5.0)
     assert spin(ex, lambda: writer.topic_counts()['/clock'] == 6, 2.0)
     # own messages: no DDS round trip, and no duplicate through a subscription
@@ -125,8 +152,7 @@ def test_recorder_over_dds(rclpy_context, spin, tmp_path):
     own_pub.publish(data)
     rec.record_own(own_pub, data=data)
     rec.record_own('platform/relative', PoseStamped, own)  # resolved in the node's namespace
-    for _ in range(20):
-        ex.spin_once(timeout_sec=0.01)
+    spin(ex, lambda: False, 0.2)
     reported_hash = str(
         pub_node.get_publishers_info_by_topic('/hexapod/platform/pose_truth')[0].topic_type_hash
     )
@@ -159,7 +185,12 @@ def test_recorder_over_dds(rclpy_context, spin, tmp_path):
         assert [deserialize(m) for m in poses] == sent  # nothing lost, nothing reordered
         # log time from the recorder's clock, publish time = the header stamp from the CDR
         times = [m.log_time_ns for m in r.messages()]
-        assert all(5 * NS < t <= clock.t for t in times) and len(set(times)) == len(times)
+        assert all(5 * NS < t <= clock.t for t in times)
+        if polled:  # one clock reading per drain: the messages of one drain share it
+            pose_times = [m.log_time_ns for m in poses]
+            assert pose_times == sorted(pose_times)
+        else:  # one reading per message
+            assert len(set(times)) == len(times)
         assert [m.publish_time_ns for m in poses] == [
             s.header.stamp.sec * NS + s.header.stamp.nanosec for s in sent
         ]

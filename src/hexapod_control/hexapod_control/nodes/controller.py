@@ -167,6 +167,7 @@ class ControllerNode(Node):
         self.latest_reference_ns = -1
         self.latest_estimate_ns = -1
         self.last_answered_ns = -1
+        self.last_twist_ns = -1  # the stamp of the last twist estimate (a repeat is re-answered)
         self.started = False
         self.hold_reason = ''
         self.measurement = None
@@ -215,7 +216,9 @@ class ControllerNode(Node):
         except cv.MessageError as exc:
             self._reject(f'twist estimate: {exc}')
             return
-        if stamp == self.last_answered_ns and self.last_command is not None:
+        repeated = stamp == self.last_twist_ns
+        self.last_twist_ns = stamp
+        if repeated and stamp == self.last_answered_ns and self.last_command is not None:
             # A repeated tick (the plant's start handshake republishes tick 0 until it is
             # answered): the same answer again, not a new computation.
             self.pub.publish(self.last_command)
@@ -231,9 +234,11 @@ class ControllerNode(Node):
         except cv.MessageError as exc:
             self._reject(f'joint states: {exc}')
             return
+        repeated = self.measurement is not None and stamp == self.measurement[0]
         self.measurement = (stamp, lengths, rates)
-        if stamp == self.last_answered_ns and self.mode == 'hold' and self.last_command:
-            self.pub.publish(self.last_command)  # a repeated tick: the same answer again
+        if repeated and stamp == self.last_answered_ns and self.mode == 'hold':
+            if self.last_command:
+                self.pub.publish(self.last_command)  # a repeated tick: the same answer again
             return
         if stamp <= self.last_answered_ns or not (self.started or self.mode == 'hold'):
             return

@@ -66,6 +66,14 @@ from hexapod_sim.sensors import SensorConfig
 pc = time.perf_counter_ns
 thread_cpu = time.thread_time_ns
 MODES = ('realtime', 'lockstep')
+RECORD_DEPTH = 2000
+"""Keep-last depth of the recorder's subscriptions: messages wait there until the loop drains
+them (every tick; forced after ``RECORD_MAX_LAG`` ticks), so 2 s of a 1 kHz topic."""
+RECORD_CHUNK_SIZE = 64 * 1024
+RECORD_MIN_SLACK_NS = 150_000
+"""Realtime: the recorder is drained only this long or longer before the next tick is due."""
+RECORD_MAX_LAG = 20
+"""Realtime: ticks without a drain (the answers keep coming late) before one is forced."""
 
 
 class PlantNode(Node):
@@ -306,6 +314,8 @@ class PlantNode(Node):
         )
 
         self.recorder = None
+        self.recorder_node = None
+        self.k_recorded = -1  # the last tick after which the recorder was drained
         if declare(self, 'recording.enabled', True, 'record the graph to an MCAP file'):
             self.recorder = self._make_recorder(
                 declare(
@@ -316,20 +326,47 @@ class PlantNode(Node):
             )
 
     def _make_recorder(self, path: str, directory: str, compression: str):
+        """A polled recorder on a node of its own that no executor spins: the loop drains it
+        when it has time (``_record``), so recording adds no callback to the loop's path."""
         from hexapod_sim.mcap_log import LogWriter, default_log_path
         from hexapod_sim.nodes.recording import TopicRecorder
 
         target = Path(path) if path else default_log_path(directory)
-        writer = LogWriter(target, compression=compression)
+        # Written by this thread in the loop's slack (no writer thread to contend for the GIL:
+        # that cost the composed lockstep loop ~40 % here), in 64 KiB chunks (~0.5 ms to close).
+        writer = LogWriter(
+            target,
+            compression=compression,
+            background=False,
+            deferred=True,
+            chunk_size=RECORD_CHUNK_SIZE,
+        )
         self.log_path = target
         self.get_logger().info(f'recording to {target}')
+        self.recorder_node = rclpy.create_node(
+            f'{self.get_name()}_recorder',
+            namespace=self.get_namespace(),
+            context=self.context,
+            start_parameter_services=False,
+        )
         return TopicRecorder(
-            self,
+            self.recorder_node,
             writer,
             namespace=self.get_namespace().strip('/') or None,
             clock=lambda: self.sim_time_ns,
             own=(self.clock_pub, self.js_pub, self.truth_pub, self.diag_pub, self.markers_pub),
+            depth=RECORD_DEPTH,
+            polled=True,
         )
+
+    def _record(self) -> None:
+        """Drain the recorder's subscriptions (and rescan the graph twice a second)."""
+        rec = self.recorder
+        if rec is not None:
+            rec.drain()
+            rec.writer.flush_if_due()
+            rec.maintain(pc())
+            self.k_recorded = self.k_pub
 
     @property
     def sim_time_ns(self) -> int:
@@ -461,6 +498,7 @@ class PlantNode(Node):
             ready = self.recorder is None
             if not ready:
                 new, unmatched = self.recorder.discover(), self.recorder.unmatched()
+                self.recorder.drain()
                 ready = not new and not unmatched
                 if not ready and now - started > self.record_wait_ns:
                     # A publisher seen in the graph but gone (e.g. a node of a previous run still
@@ -488,12 +526,15 @@ class PlantNode(Node):
         if not self.finished and self.k_pub == 0:
             self.stats.close_tick(0, None)
             self._publish_tick(1, 0)
+        recording = self.recorder is not None
         ok = self.context.ok  # 1.8 µs a call (a lock): checked every 64 iterations;
         n = 0  # spin_once raises ExternalShutdownException on SIGINT/SIGTERM anyway
         while not self.finished and (n & 63 or ok()):
             n += 1
             executor.spin_once(timeout_sec=0.002)
             k = self.k_pub
+            if recording and k != self.k_recorded:  # once a tick, while the graph computes
+                self._record()
             if self.k_ready <= k and pc() - self.stats.published[k] > self.lockstep_timeout_ns:
                 self.stats.close_tick(k, None)
                 self._step(k, self.command)
@@ -506,6 +547,7 @@ class PlantNode(Node):
         origin = pc()  # tick 1 is due one period from now
         k = 1
         busy = self.busy_wait_ns
+        recording = self.recorder is not None
         ok = self.context.ok
         n = 0
         wake = 0
@@ -516,6 +558,11 @@ class PlantNode(Node):
             due = origin + k * P
             rem = due - now
             wake = 0
+            if recording and self.k_recorded < k - 1 and rem > RECORD_MIN_SLACK_NS:
+                answered = self.stats.answered[k - 1] if k - 1 < len(self.stats.answered) else 0
+                if answered or k - 1 - self.k_recorded >= RECORD_MAX_LAG:
+                    self._record()  # the slack after the answer (or forced: never lose any)
+                    continue
             if rem > busy:
                 wake = now + rem - busy
                 executor.spin_once(timeout_sec=(rem - busy) * 1e-9)
@@ -643,6 +690,11 @@ class PlantNode(Node):
         if self.recorder is not None:
             self.recorder.close()
             self.get_logger().info(f'log finalised: {self.log_path}')
+        if self.recorder_node is not None:
+            try:
+                self.recorder_node.destroy_node()
+            except Exception as exc:  # the context may be gone already (SIGINT)
+                self.get_logger().warning(f'destroying the recorder node: {exc!r}')
 
 
 def main(args=None) -> int:

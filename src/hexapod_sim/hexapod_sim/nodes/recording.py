@@ -187,6 +187,10 @@ def recording_qos(publisher_profiles: Sequence[QoSProfile], depth: int = 1000) -
 # --- the recorder -------------------------------------------------------------------------------
 
 
+def _never_called(_data) -> None:  # the callback of a polled subscription (no executor)
+    raise AssertionError('a polled recorder subscription was dispatched by an executor')
+
+
 class TopicRecorder:
     """Records a node's view of the graph into a :class:`LogWriter`.
 
@@ -214,6 +218,15 @@ class TopicRecorder:
     own : iterable of Publisher
         The node's own publishers whose messages it hands over with :meth:`record_own`;
         declared before the first graph scan, so they are never also subscribed over DDS.
+    polled : bool
+        False (default): the subscriptions deliver through the node's executor, one callback a
+        message, and a timer rescans the graph. True: ``node`` must be in no executor; the owner
+        calls :meth:`drain` (takes every waiting message straight from each subscription, ~3 µs a
+        message and ~1 µs an empty topic against ~30 µs an executor callback) and
+        :meth:`maintain` (graph scan, chunk age) when it has time. The plant does this so that
+        recording never sits between its publication and the command answering it. Messages
+        wait in each subscription's keep-last ``depth`` queue until drained, so the owner must
+        drain more often than ``depth`` messages arrive on one topic.
     """
 
     def __init__(
@@ -229,8 +242,13 @@ class TopicRecorder:
         clock: Callable[[], int] | None = None,
         exclude: Iterable[str] = (),
         own: Iterable[Publisher] = (),
+        polled: bool = False,
     ):
         self.node = node
+        self.polled = bool(polled)
+        self._polled: list[tuple[Any, int, bool]] = []  # (subscription, channel, stamped)
+        self._discovery_period_ns = int(discovery_period * 1e9)
+        self._next_maintain = 0
         self.writer = writer
         ns = (namespace or '').strip('/')
         self.prefix = f'/{ns}/' if ns else '/'
@@ -246,7 +264,7 @@ class TopicRecorder:
         self._closed = False
         for publisher in own:
             self.add_own(publisher)
-        self._timer = node.create_timer(discovery_period, self._tick)
+        self._timer = None if self.polled else node.create_timer(discovery_period, self._tick)
         self.discover()
 
     @property
@@ -254,6 +272,10 @@ class TopicRecorder:
         """Topics being recorded (subscribed or own)."""
         own = [self.writer.channel_topic(c) for c, _ in self._own.values()]
         return sorted(set(self._subscriptions) | set(own))
+
+    def owns(self, topic: str | Publisher) -> bool:
+        """``topic`` (a name or Publisher) was declared with ``own``/:meth:`add_own`."""
+        return topic in self._own
 
     def _wanted(self, topic: str) -> bool:
         if topic in self.exclude or topic in self._subscriptions:
@@ -312,10 +334,42 @@ class TopicRecorder:
                 self._on_stamped if stamped else self._on_message, self.writer.write, cid
             )
             qos = self.qos or recording_qos([i.qos_profile for i in infos], self.depth)
-            self._subscriptions[topic] = self.node.create_subscription(
-                cls, topic, callback, qos, raw=True
-            )
+            if self.polled:
+                callback = _never_called
+            sub = self.node.create_subscription(cls, topic, callback, qos, raw=True)
+            self._subscriptions[topic] = sub
+            if self.polled:
+                self._polled.append((sub, cid, stamped))
             new.append(topic)
+        return new
+
+    def drain(self) -> int:
+        """Polled mode: record every message waiting on every subscription; returns how many."""
+        if self._closed:
+            return 0
+        now, write, n = self._now(), self.writer.write, 0
+        for sub, cid, stamped in self._polled:
+            handle, msg_type = sub.handle, sub.msg_type
+            while True:
+                with handle:
+                    taken = handle.take_message(msg_type, True)
+                if taken is None:
+                    break
+                data = taken[0]
+                write(cid, now, data, cdr_stamp_ns(data) if stamped else now)
+                n += 1
+        return n
+
+    def maintain(self, now_ns: int) -> list[str]:
+        """Polled mode: at most once a ``discovery_period`` (``now_ns`` on any monotonic clock),
+        rescan the graph and close an old chunk; returns the topics newly subscribed."""
+        if now_ns < self._next_maintain:
+            return []
+        self._next_maintain = now_ns + self._discovery_period_ns
+        if self._fixed_clock is None:
+            self._now = self._ros_clock()
+        new = self.discover()
+        self.writer.flush_if_due()
         return new
 
     def unmatched(self) -> list[str]:
@@ -384,6 +438,7 @@ class TopicRecorder:
         cid = self.writer.add_channel(name, type_name, profiles)
         sub = self._subscriptions.pop(name, None)
         if sub is not None:
+            self._polled = [entry for entry in self._polled if entry[0] is not sub]
             self.node.destroy_subscription(sub)
         entry = (cid, starts_with_stamp(self.writer.definition(type_name)))
         self._own[topic] = entry
@@ -393,10 +448,16 @@ class TopicRecorder:
         """Stop recording and finish the log (idempotent)."""
         if self._closed:
             return
+        if self.polled:  # what is still queued (the final drain)
+            try:
+                self.drain()
+            except Exception as exc:  # a context already shut down: finish the file anyway
+                print(f'recorder: final drain: {exc!r}', file=sys.stderr)
         self._closed = True
         try:  # the node or its context may already be gone at shutdown: finish the file anyway
-            self._timer.cancel()
-            self.node.destroy_timer(self._timer)
+            if self._timer is not None:
+                self._timer.cancel()
+                self.node.destroy_timer(self._timer)
             for sub in self._subscriptions.values():
                 self.node.destroy_subscription(sub)
         except Exception as exc:
