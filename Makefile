@@ -12,7 +12,7 @@ STAMP := $(VENV)/.installed
 COLCON_STAMP := $(COLCON_VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: setup setup-colcon test unit system lint format demo bench colcon clean lock
+.PHONY: setup setup-colcon test unit system lint format demo bench bench-quick colcon clean lock
 
 setup: $(STAMP)
 
@@ -61,6 +61,9 @@ demo: setup
 
 bench: setup
 	$(PY) bench/run_all.py
+
+bench-quick: setup
+	$(PY) bench/run_all.py --quick
 
 lock:
 	@echo "Regenerate constraints.txt from a fresh venv built with requirements.txt:"

@@ -32,7 +32,12 @@ NODES = [
     ('trajectory', 'hexapod_control'),
     ('controller', 'hexapod_control'),
 ]
-CLIS = [('replay', 'hexapod_sim'), ('report', 'hexapod_sim'), ('bringup', 'hexapod_control')]
+CLIS = [
+    ('replay', 'hexapod_sim'),
+    ('report', 'hexapod_sim'),
+    ('bringup', 'hexapod_control'),
+    ('hexapod', 'hexapod_control'),
+]
 
 pytestmark = pytest.mark.system
 

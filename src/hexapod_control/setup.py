@@ -29,6 +29,7 @@ setup(
             'trajectory = hexapod_control.nodes.trajectory:main',
             'controller = hexapod_control.nodes.controller:main',
             'bringup = hexapod_control.bringup:main',
+            'hexapod = hexapod_control.nodes.cli:main',
         ],
     },
 )

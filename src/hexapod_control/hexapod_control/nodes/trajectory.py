@@ -262,10 +262,8 @@ class TrajectoryNode(Node):
         values = {'kind': kind}
         if event is not None:
             values.update(time=event.time, command_id=event.command_id, command=event.command)
-        path = self.generator.active_path
         values['motion_end_time'] = self.generator.motion_end_time
         values['moving'] = self.generator.is_moving()
-        del path
         cv.diagnostic_status(
             'trajectory',
             level,
