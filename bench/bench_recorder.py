@@ -18,7 +18,10 @@ Columns (µs per message, medians over repeats; "x ser" = ratio to serialize_mes
 - ``B/msg``: file bytes per message (message contents vary, so compression is not flattered).
 
 A second table (:func:`loop_rows`) runs a 1 kHz loop that records a plant-like tick and reports
-how late the ticks start: no recording, inline writer, background writer.
+how late the ticks start: no recording, inline writer, background writer, and the deferred
+writer the plant uses (queued, written in the loop's slack, 64 KiB chunks). A third
+(:func:`receive_rows`) measures receiving a recorded message over DDS: executor callback against
+the polled recorder's direct take.
 """
 
 from __future__ import annotations
@@ -242,10 +245,18 @@ def loop_rows(seconds: float = 3.0) -> list[dict]:
     markers = [serialize_message(m) for m in msgs['visualization_msgs/msg/MarkerArray']]
     out = []
     with tempfile.TemporaryDirectory() as tmp:
-        for mode in ('no recording', 'inline zstd', 'background zstd'):
+        for mode in ('no recording', 'inline zstd', 'background zstd', 'deferred zstd'):
             w = None
-            if mode != 'no recording':
+            if mode.startswith('deferred'):  # the plant's: queued, written in the slack
+                w = LogWriter(
+                    Path(tmp) / f'{mode}.mcap',
+                    background=False,
+                    deferred=True,
+                    chunk_size=64 * 1024,
+                )
+            elif mode != 'no recording':
                 w = LogWriter(Path(tmp) / f'{mode}.mcap', background=mode.startswith('back'))
+            if w is not None:
                 ids = [
                     (w.add_channel(f'/hexapod/{t.split("/")[-1]}_{j}', t), t)
                     for t, n in tick
@@ -270,6 +281,8 @@ def loop_rows(seconds: float = 3.0) -> list[dict]:
                         w.write(cid, stamp, payloads[t][k % VARIANTS], stamp)
                     if k % 33 == 0:
                         w.write(mid, stamp, markers[k % VARIANTS], stamp)
+                    if mode.startswith('deferred'):
+                        w.flush_if_due()  # the slack after the tick's work
             if w is not None:
                 w.finish()
             late *= 1e6
@@ -284,6 +297,99 @@ def loop_rows(seconds: float = 3.0) -> list[dict]:
                 }
             )
     return out
+
+
+def receive_rows(n: int = 3000) -> list[dict]:
+    """What receiving one recorded message costs the recording thread over DDS (one process,
+    EventsExecutor, JointState of ~300 B, bursts of 10 like one tick's messages): the executor
+    dispatching TopicRecorder's callback, against the polled recorder's ``drain`` (a direct take
+    from the subscription, no executor), with the publisher's ``publish`` as the baseline."""
+    import rclpy
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import JointState
+
+    from hexapod_kinematics.nodes.common import make_executor
+    from hexapod_sim.mcap_log import LogWriter
+    from hexapod_sim.nodes.recording import TopicRecorder
+
+    msg = JointState(name=[f'leg_{i}' for i in range(1, 7)])
+    msg.position, msg.velocity, msg.effort = [0.5] * 6, [0.01] * 6, [20.0] * 6
+    data = serialize_message(msg)
+    out = []
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=_bench_domain())
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            for polled in (False, True):
+                pub_node = rclpy.create_node('pub', namespace='hexapod', context=context)
+                rec_node = rclpy.create_node('rec', context=context)
+                pub = pub_node.create_publisher(JointState, 'legs/joint_states', 1000)
+                writer = LogWriter(Path(tmp) / f'{polled}.mcap', background=False, deferred=True)
+                rec = TopicRecorder(
+                    rec_node, writer, 'hexapod', discovery_period=0.05, polled=polled
+                )
+                ex = make_executor('events', context=context)
+                ex.add_node(pub_node)
+                if not polled:
+                    ex.add_node(rec_node)
+                deadline = time.monotonic() + 10
+                while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+                    ex.spin_once(timeout_sec=0.01)
+                    if polled:
+                        rec.maintain(time.monotonic_ns())
+                publish_ns = receive_ns = 0
+                for _ in range(n // 10):
+                    t = time.perf_counter_ns()
+                    for _ in range(10):
+                        pub.publish(data)
+                    publish_ns += time.perf_counter_ns() - t
+                    time.sleep(0.0005)  # let DDS deliver, outside the timing
+
+                    def received(w=writer):  # the callback mode's timer also writes the queue
+                        return w.message_count + w.pending
+
+                    target = received() + 10
+                    t = time.perf_counter_ns()
+                    while received() < target:
+                        if polled:
+                            rec.drain()
+                        else:
+                            ex.spin_once(timeout_sec=0.001)
+                    receive_ns += time.perf_counter_ns() - t
+                rec.close()
+                ex.shutdown()
+                pub_node.destroy_node()
+                rec_node.destroy_node()
+                out.append(
+                    {
+                        'mode': 'polled drain (the plant)' if polled else 'executor callback',
+                        'receive_us': receive_ns / n / 1e3,
+                        'publish_us': publish_ns / n / 1e3,
+                        'n': n,
+                    }
+                )
+    finally:
+        context.try_shutdown()
+    return out
+
+
+def _bench_domain() -> int:
+    import os
+
+    return int(os.environ.get('ROS_DOMAIN_ID', '0') or 0)
+
+
+def format_receive_rows(table: list[dict]) -> str:
+    lines = [
+        'receiving a recorded message over DDS (JointState, bursts of 10), µs per message',
+        f'{"mode":<26} {"receive":>8} {"publish (baseline)":>19} {"x pub":>6} {"n":>6}',
+    ]
+    for r in table:
+        lines.append(
+            f'{r["mode"]:<26} {r["receive_us"]:>8.2f} {r["publish_us"]:>19.2f} '
+            f'{r["receive_us"] / r["publish_us"]:>6.2f} {r["n"]:>6d}'
+        )
+    return '\n'.join(lines)
 
 
 def format_loop_rows(table: list[dict]) -> str:
@@ -333,6 +439,15 @@ def main(argv: list[str] | None = None) -> int:
     print(format_rows(rows(quick=opts.quick)))
     print()
     print(format_loop_rows(loop_rows(1.5 if opts.quick else 4.0)))
+    print()
+    from hexapod_control.ros_domain import private_domain
+
+    with private_domain() as domain:
+        import os
+
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
+        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        print(format_receive_rows(receive_rows(1000 if opts.quick else 5000)))
     return 0
 
 
