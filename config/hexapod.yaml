@@ -61,6 +61,8 @@
     timing.busy_wait: 0.001           # s (wall) of busy-waiting before each realtime tick
     timing.start_timeout: 120.0       # s (wall) to wait for the loop to close at start
     plant.command_timeout: 0.05       # s (sim) without commands -> brake
+    plant.end_stops: true             # limit switches at the stroke ends: brake, latched until
+                                      # plant/reset (std_srvs/Trigger)
     plant.integrator: rk4             # Runge-Kutta-Munthe-Kaas 4 (or semi_implicit_euler: 3x faster,
                                       # but its O(dt) error is ~1 um on the demo circle)
     plant.diagnostics_period: 0.5     # s (sim) between /diagnostics

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
@@ -287,3 +287,63 @@ def test_sigkill_loses_only_the_last_chunk_of_the_plant_log(
     assert {s for s in received if s <= old[-1]} <= set(joints)
     running = [j for j in joints if j > 0]  # tick 0 repeats during the start handshake
     assert running == sorted(set(running))
+
+
+def test_end_stop_latches_the_brake_until_plant_reset(
+    node_processes, rclpy_context, spin, tmp_path
+):
+    """A probe pushes the platform up into the upper end stop: the limit switch brakes it, the
+    fault is an ERROR on /diagnostics and holds whatever the commands say; after plant/reset a
+    leg-space PD brings it back home."""
+    from std_srvs.srv import Trigger
+
+    g = PRESET.geometry
+    rho_home = np.linalg.norm(HOME + g.platform_points @ g.home_rotation.T - g.base_points, axis=1)
+    state = {'phase': 'push'}
+
+    def policy(t, lengths, rates):
+        if state['phase'] == 'push':
+            return HOLD + 200.0
+        return HOLD + 2e3 * (rho_home - lengths) - 60.0 * rates  # back home
+
+    probe = Probe(rclpy_context, policy)
+    reset = probe.node.create_client(Trigger, 'plant/reset')
+
+    def faulted():
+        return 'end stop' in str(probe.plant_status().get('fault', ''))
+
+    try:
+        _start_plant(
+            node_processes,
+            tmp_path,
+            '-p',
+            'timing.mode:=lockstep',
+            '-p',
+            'timing.duration:=4.0',
+        )
+        assert spin(probe.executor, faulted, timeout=60), node_processes.output('plant')[-3000:]
+        status = probe.diagnostics[-1].status[0]
+        assert status.level == DiagnosticStatus.ERROR, status
+        assert probe.plant_status()['brake'] in ('True', True)
+        state['phase'] = 'home'  # commands alone must not release the latched brake
+        t_fault = cv.stamp_to_ns(probe.diagnostics[-1].header.stamp)
+        spin(probe.executor, lambda: max(probe.truth) > t_fault + 0.3e9, timeout=60)
+        # (the diagnostic is stamped with the last tick published; the next one is braked)
+        held = np.array([p for s, p in sorted(probe.truth.items()) if s > t_fault])
+        assert np.ptp(held, axis=0).max() < 1e-12, 'the platform moved while the fault latched'
+        assert held[0][2] > HOME[2] + 0.01, 'it should have stopped near the top of its stroke'
+        lengths = np.linalg.norm(
+            held[0] + g.platform_points @ g.home_rotation.T - g.base_points, axis=1
+        )
+        assert (lengths > np.asarray(g.leg_length_max) - 1e-3).any()
+
+        assert reset.wait_for_service(timeout_sec=10)
+        future = reset.call_async(Trigger.Request())
+        assert spin(probe.executor, future.done, timeout=30)
+        assert future.result().success and 'end stop' in future.result().message
+        _run_until_exit(probe, node_processes, spin)
+        end = probe.truth[max(probe.truth)]
+        assert np.linalg.norm(end - HOME) < 1e-3, f'not back home after the reset: {end - HOME}'
+        assert not faulted(), probe.plant_status()
+    finally:
+        probe.close()

@@ -29,8 +29,17 @@ One ``step(leg_force_command)`` advances ``dt``:
    while engaged the platform does not move whatever the command; the legs then carry exactly
    the static holding forces, which is what ``measure`` reports as applied forces.
 
-Stroke limits (end stops) and passive-joint angle limits are not modelled: the guard and
-controller keep the legs inside them; ``leg_lengths_out_of_range`` reports a violation.
+5. End stops (``end_stops``, default on): a leg that leaves its stroke
+   [leg_length_min, leg_length_max] while moving outward trips its limit switch, as on a real
+   machine: the brake engages at once (the step's pose is kept, at most one step's travel,
+   |ρ̇|·dt, beyond the limit) and ``end_stop_legs`` names the legs. Releasing the brake is the
+   owner's decision (the plant node latches it until ``plant/reset``); once released, a leg
+   beyond its stop may move back inward, and trips again only if it moves further out.
+   Passive-joint angle limits are not modelled: the guard keeps the joints inside them.
+
+A step that cannot be integrated (the motion reached a singularity) raises
+``SingularConfigurationError`` with the state unchanged; ``hold_step`` then advances time
+braked, so an owner can keep the clock running and report the fault.
 """
 
 from __future__ import annotations
@@ -82,6 +91,7 @@ class PlantConfig:
     sensors : SensorConfig (ideal by default).
     payload : RigidBodyInertia or None (None: the preset's payload).
     gravity : (3,) m/s² or None (None: the preset's gravity).
+    end_stops : limit switches at the stroke ends engage the brake (module docstring).
     """
 
     dt: float = 1e-3
@@ -93,6 +103,7 @@ class PlantConfig:
     sensors: SensorConfig = dataclasses.field(default_factory=SensorConfig)
     payload: RigidBodyInertia | None = None
     gravity: Sequence[float] | None = None
+    end_stops: bool = True
 
     def __post_init__(self) -> None:
         dt = float(self.dt)
@@ -177,6 +188,11 @@ class PlantSimulator:
         self._zero6 = np.zeros(6)
         self._steps = 0
         self._brake = False
+        g = preset.geometry
+        self._end_stops = bool(cfg.end_stops)
+        self._rho_min = np.asarray(g.leg_length_min, dtype=float)
+        self._rho_max = np.asarray(g.leg_length_max, dtype=float)
+        self._end_stop_legs = np.zeros(N_LEGS, dtype=bool)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -198,6 +214,7 @@ class PlantSimulator:
         self._W[:] = W
         self._steps = 0
         self._brake = False
+        self._end_stop_legs[:] = False
         self._applied[:] = 0.0
         self.sensors.reset()
 
@@ -241,6 +258,12 @@ class PlantSimulator:
     @property
     def brake_engaged(self) -> bool:
         return self._brake
+
+    @property
+    def end_stop_legs(self) -> np.ndarray:
+        """(6,) bool: legs whose limit switch tripped (the brake engaged); kept until the next
+        unbraked step or ``reset``."""
+        return self._end_stop_legs.copy()
 
     @property
     def applied_forces(self) -> np.ndarray:
@@ -316,6 +339,22 @@ class PlantSimulator:
         self._R[:] = self._R_new
         self._W[:] = self._W_new
         np.add(self._f_cmd, self._f_fr, out=self._applied)
+        self._steps += 1
+        if self._end_stops:
+            rho, rate = self.leg_lengths_and_rates()
+            np.logical_or(
+                (rho < self._rho_min) & (rate < 0.0),
+                (rho > self._rho_max) & (rate > 0.0),
+                out=self._end_stop_legs,
+            )
+            if self._end_stop_legs.any():
+                self.set_brake(True)  # the limit switch: stop here
+
+    def hold_step(self) -> None:
+        """Advance ``dt`` with the brake engaged and the state kept, without the dynamics (after
+        a ``SingularConfigurationError``: the clock keeps running while the owner reports it).
+        The applied forces keep their last values."""
+        self.set_brake(True)
         self._steps += 1
 
     def _friction_step(self, W_in: np.ndarray, W_out: np.ndarray) -> None:

@@ -55,7 +55,8 @@ def test_loop_closure_over_60_s_of_motion(left_hand):
 
 @pytest.mark.parametrize('integrator', INTEGRATORS)
 def test_energy_is_conserved_without_friction_actuation_and_gravity(left_hand, integrator):
-    cfg = PlantConfig(integrator=integrator, gravity=(0.0, 0.0, 0.0))
+    # free flight through the whole workspace: the end stops would (rightly) brake it
+    cfg = PlantConfig(integrator=integrator, gravity=(0.0, 0.0, 0.0), end_stops=False)
     sim = PlantSimulator(left_hand, cfg)
     sim.reset(W=W_MOVING)
     e0 = sum(sim.energy())
@@ -251,6 +252,72 @@ def test_brake_holds_and_removes_velocity(left_hand):
     for _ in range(100):
         sim.step(np.zeros(6))  # released and unpowered: it falls
     assert sim.position[2] < p_brake[2] - 1e-3
+
+
+def _push_up(sim, force=200.0, steps=3000):
+    """Holding forces plus ``force`` N on every leg: the platform accelerates up. Returns the
+    leg rates measured before the last step."""
+    f = holding_forces(sim) + force
+    rates = np.zeros(6)
+    for _ in range(steps):
+        rates = sim.measure()[1]
+        sim.step(f)
+        if sim.brake_engaged:
+            break
+    return rates
+
+
+def test_end_stop_brakes_at_the_stroke_end(left_hand):
+    g = left_hand.geometry
+    sim = PlantSimulator(left_hand, PlantConfig())
+    rates = _push_up(sim)
+    assert sim.brake_engaged, 'the push should have reached the upper end stop'
+    tripped = sim.end_stop_legs
+    assert tripped.any()
+    rho, _, _ = sim.measure()
+    over = rho - np.asarray(g.leg_length_max)
+    assert (over[tripped] > 0.0).all()
+    assert (over[~tripped] <= 0.0).all()
+    # braked at once: at most one step's travel past the stop (with the step's acceleration)
+    assert (over[tripped] <= 1.1 * np.abs(rates[tripped]) * sim.dt).all()
+    p_stop, t_stop = sim.position, sim.time
+    for _ in range(100):
+        sim.step(holding_forces(sim) + 200.0)  # still pushing: it stays
+    assert_allclose(sim.position, p_stop, atol=0.0)
+    assert sim.time == pytest.approx(t_stop + 0.1)
+    # released: pushing further out trips again at once; pulling back in is allowed
+    sim.set_brake(False)
+    sim.step(holding_forces(sim) + 200.0)
+    assert sim.brake_engaged and sim.end_stop_legs.any()  # after one step from rest
+    p_stop = sim.position
+    sim.set_brake(False)
+    for _ in range(10):  # (the stroke is 7 cm: 30 ms of this reaches the lower stop)
+        sim.step(holding_forces(sim) - 50.0)
+    assert not sim.brake_engaged
+    assert sim.position[2] < p_stop[2]
+    sim.reset()
+    assert not sim.brake_engaged and not sim.end_stop_legs.any()
+
+
+def test_without_end_stops_the_legs_go_past_the_stroke(left_hand):
+    g = left_hand.geometry
+    sim = PlantSimulator(left_hand, PlantConfig(end_stops=False))
+    _push_up(sim, steps=400)
+    assert not sim.brake_engaged
+    rho, _, _ = sim.measure()
+    assert (rho > np.asarray(g.leg_length_max)).any()
+    assert not sim.end_stop_legs.any()
+
+
+def test_hold_step_advances_time_braked(left_hand):
+    sim = PlantSimulator(left_hand, PlantConfig())
+    sim.reset(W=W_MOVING * 0.1)
+    p0 = sim.position
+    sim.hold_step()
+    assert sim.brake_engaged
+    assert sim.time == pytest.approx(sim.dt)
+    assert_allclose(sim.position, p0, atol=0.0)
+    assert_allclose(sim.twist, 0.0)
 
 
 def test_sensor_quantisation_and_noise_are_configurable_and_reproducible(left_hand):

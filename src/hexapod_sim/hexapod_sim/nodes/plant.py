@@ -18,8 +18,12 @@ Timing (``timing.mode``):
 Both start with a handshake: tick 0 is republished until it is answered (the graph is up).
 
 Safety: commands that stop for ``command_timeout`` (sim time) engage the brake (the legs are
-locked); a new valid command releases it. A command with wrong names/sizes, NaN, or a stamp that
-is no tick is rejected with a diagnostic and the previous command is held.
+locked); a new valid command releases it. A leg leaving its stroke trips its limit switch
+(``plant.end_stops``) and a step that cannot be integrated (a singularity) stops the simulation:
+both engage the brake as a latched fault, reported on ``/diagnostics`` (ERROR, ``fault``), that
+only ``plant/reset`` (std_srvs/Trigger) clears; time goes on meanwhile. A command with wrong
+names/sizes, NaN, or a stamp that is no tick is rejected with a diagnostic and the previous
+command is held.
 
 Recording (``recording.enabled``): every topic of the namespace plus ``/clock`` and
 ``/diagnostics`` into ``runs/<stamp>.mcap`` (``hexapod_sim.nodes.recording``); the plant's own
@@ -42,6 +46,7 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
 from hexapod_kinematics import cdr
@@ -60,6 +65,7 @@ from hexapod_kinematics.nodes.common import (
 from hexapod_kinematics.rotations import euler_zxz_to_matrix
 from hexapod_sim import conversions as sc
 from hexapod_sim.loop_stats import LoopStats
+from hexapod_sim.model import SingularConfigurationError
 from hexapod_sim.plant import INTEGRATORS, PlantConfig, PlantSimulator
 from hexapod_sim.sensors import SensorConfig
 
@@ -220,6 +226,13 @@ class PlantNode(Node):
                     1e9,
                 ),
                 sensors=sensors,
+                end_stops=declare(
+                    self,
+                    'plant.end_stops',
+                    True,
+                    'limit switches at the stroke ends engage the brake (latched until '
+                    'plant/reset)',
+                ),
                 payload=preset.payload.with_mass(
                     declare(
                         self,
@@ -285,6 +298,7 @@ class PlantNode(Node):
         self.k_ready = 0  # the state for this tick is integrated
         self.rejected = 0
         self.brake_engagements = 0
+        self.fault = ''  # a latched fault (limit switch, singularity): brake held until reset
         self.log = ThrottledLog(self)
         self.last_rejection = ''
         self.next_diag_ns = 0
@@ -312,6 +326,7 @@ class PlantNode(Node):
         self.create_subscription(
             JointState, 'legs/effort_command', self.on_command, LOOP_SUB_QOS, raw=True
         )
+        self.create_service(Trigger, 'plant/reset', self.on_reset)
 
         self.recorder = None
         self.recorder_node = None
@@ -411,9 +426,40 @@ class PlantNode(Node):
             self.finished = True
 
     def _step(self, k: int, command: np.ndarray) -> None:
-        """Integrate [t_k, t_k+1] with ``command``; the state of tick k+1 is then ready."""
-        self.sim.step(command)
+        """Integrate [t_k, t_k+1] with ``command``; the state of tick k+1 is then ready.
+
+        A limit switch or a step that cannot be integrated (a singularity) is a latched fault:
+        the brake holds, time goes on, ``/diagnostics`` says why, ``plant/reset`` clears it."""
+        try:
+            self.sim.step(command)
+        except SingularConfigurationError as exc:
+            self.sim.hold_step()
+            self._fault(f'simulation stopped at a singular configuration: {exc}')
+        else:
+            if not self.fault and self.sim.brake_engaged and self.sim.end_stop_legs.any():
+                legs = [LEG_NAMES[i] for i in np.nonzero(self.sim.end_stop_legs)[0]]
+                rho, _ = self.sim.leg_lengths_and_rates()
+                where = ', '.join(f'{n} {rho[LEG_NAMES.index(n)]:.6f} m' for n in legs)
+                self._fault(f'end stop: {where}: limit switch, brake engaged')
         self.k_ready = k + 1
+
+    def _fault(self, reason: str) -> None:
+        self.fault = reason
+        self.brake_engagements += 1
+        self.get_logger().error(f'{reason}; latched until plant/reset')
+        t_ns = self.sim_time_ns
+        self._send(self.diag_pub, sc.diagnostic_array(t_ns, [self._status(t_ns)]))
+
+    def on_reset(self, _request, response):
+        if not self.fault:
+            response.success, response.message = True, 'no fault'
+            return response
+        cleared = self.fault
+        self.fault = ''
+        self.sim.set_brake(False)
+        self.get_logger().info(f'plant/reset: cleared "{cleared}", brake released')
+        response.success, response.message = True, f'cleared: {cleared}'
+        return response
 
     # --- commands ---------------------------------------------------------------------------
 
@@ -440,7 +486,7 @@ class PlantNode(Node):
             self.command[:] = effort
             self.command_tick = k
             self.last_command_stamp = stamp
-            if self.sim.brake_engaged:
+            if self.sim.brake_engaged and not self.fault:
                 self.log('info', 'commands resumed: brake released')
                 self.sim.set_brake(False)
         if first and k == self.k_pub and self.k_ready == k and self.running:
@@ -620,6 +666,8 @@ class PlantNode(Node):
         out_of_range = self.sim.leg_lengths_out_of_range()
         if np.any(out_of_range):
             level, message = 'ERROR', f'legs out of stroke: {np.nonzero(out_of_range)[0] + 1}'
+        if self.fault:
+            level, message = 'ERROR', self.fault
         return cv.diagnostic_status(
             'plant',
             level,
@@ -643,6 +691,7 @@ class PlantNode(Node):
                 'window_misses': s.misses,
                 'rate_hz': 1e9 / self.period_ns,
                 'brake': self.sim.brake_engaged,
+                'fault': self.fault,
                 'brake_engagements': self.brake_engagements,
                 'closure_error': self.sim.closure_error(),
                 'rejected_commands': self.rejected,
