@@ -18,7 +18,9 @@ Rows:
    publishing tick k's measurement to the controller's command for tick k arriving (p50/p99, µs).
    A tick is **missed** when that command has not arrived when tick k+1 is due (or the plant
    overslept and skipped the tick). Targets: composed at 1 kHz p99 <= 0.6 ms and <= 0.5 % misses
-   outside stalls.
+   outside stalls. A run that fails (the graph exits nonzero or the plant writes no summary, e.g.
+   when missed ticks let the platform leave its workspace and the simulation diverges) is
+   reported with the tail of its output and rerun once holding home, so the row has numbers.
 2. **realtime 500 Hz**, processes + events: target p99 <= 2 ms and <= 2 % outside stalls.
 3. **lockstep rate**: each layout (events, recording on, demo program) in lockstep, where the
    plant publishes tick k+1 as soon as the answer to tick k arrives: ticks per second of wall
@@ -27,11 +29,12 @@ Rows:
 4. **highest realtime rate** with <= 1 % misses outside stalls, per layout (events): starting
    from the 1 kHz sample of row 1, up (1500, 2000 Hz) while it holds, else down (750, 500, 333,
    250 Hz) until it does, with ``--seconds``/3 s runs (the 500 Hz processes sample is row 2's).
-5. **lockstep real-time factor, gravity-compensation probe**: the plant node alone (recording
-   off) and a probe process (``--probe``, EventsExecutor) that answers every
-   ``legs/joint_states`` with the home pose's gravity holding forces (raw CDR, the measurement's
-   stamp): the plant's own cost per tick plus one DDS round trip. Target >= 10x. The full graph in
-   lockstep (composed, recording off) is the comparison row.
+5. **lockstep real-time factor, gravity-compensation probe**: the plant node (recording off)
+   and a probe that answers every ``legs/joint_states`` with the home pose's gravity holding
+   forces (raw CDR, the measurement's stamp), in two processes (``--probe``) and in one process
+   on one EventsExecutor (``--probe-with-plant``): the plant's own cost per tick plus one DDS
+   round trip. Target >= 10x. The full graph in lockstep (composed, recording off) is the
+   comparison row.
 
 Wall time of a lockstep loop is taken from the plant's own log lines (``loop closed: running``
 at the end of the start-up handshake, ``loop: {...}`` when the run ends; ROS log timestamps are
@@ -54,6 +57,7 @@ import dataclasses
 import json
 import os
 import re
+import resource
 import signal
 import subprocess
 import sys
@@ -77,6 +81,35 @@ def _progress(msg: str) -> None:
 # --- running things ---------------------------------------------------------------------------
 
 
+class CpuMeter:
+    """CPU the rest of the machine used while a run went on: the host's busy time (/proc/stat,
+    kernel included) minus this process's and its reaped children's; and the VM's steal time."""
+
+    def __init__(self):
+        self.start = self._read()
+
+    @staticmethod
+    def _read() -> tuple[float, float, float, float]:
+        tick = os.sysconf('SC_CLK_TCK')
+        try:
+            with open('/proc/stat') as f:
+                v = [int(x) for x in f.readline().split()[1:9]]
+            busy, steal = (v[0] + v[1] + v[2] + v[5] + v[6]) / tick, v[7] / tick
+        except (OSError, ValueError, IndexError):
+            busy = steal = float('nan')
+        own = 0.0
+        for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+            r = resource.getrusage(who)
+            own += r.ru_utime + r.ru_stime
+        return time.monotonic(), busy, steal, own
+
+    def stop(self) -> tuple[float, float]:
+        """(cores busy outside this run, cores stolen by the hypervisor), averaged."""
+        end = self._read()
+        wall, busy, steal, own = (b - a for a, b in zip(self.start, end, strict=True))
+        return max(0.0, (busy - own) / wall), steal / wall
+
+
 @dataclasses.dataclass
 class Outcome:
     """One graph (or plant + probe) run: the plant's summary, or why there is none."""
@@ -85,6 +118,8 @@ class Outcome:
     summary: dict | None = None
     loop_wall_s: float | None = None  # from the plant's log lines
     wall_s: float = 0.0  # the whole subprocess, start-up included
+    other_cpu: float = float('nan')  # cores busy outside the run (CpuMeter)
+    steal: float = float('nan')
     error: str | None = None
     tail: str = ''
 
@@ -123,7 +158,7 @@ def _start(argv: list[str], env: dict, out: Path) -> subprocess.Popen:
         )
 
 
-def _tail(path: Path, lines: int = 12) -> str:
+def _tail(path: Path, lines: int = 10) -> str:
     try:
         text = path.read_text(errors='replace')
     except OSError:
@@ -157,6 +192,9 @@ def _finish(outcome: Outcome, code: int | None, out: Path, summary: Path) -> Out
             outcome.error = f'unreadable summary: {exc}'
     if code != 0:
         outcome.error = f'exit {code}' if code is not None else 'timed out'
+        errors = [x for x in text.splitlines() if 'error' in x.lower()]
+        if errors:
+            outcome.error += ': ' + errors[-1].strip()[:110]
     elif outcome.summary is None and outcome.error is None:
         outcome.error = 'no summary written'
     if outcome.error:
@@ -185,7 +223,7 @@ def graph_run(
 
     label = (
         f'{mode} {rate:g} Hz {layout}/{executor}, {duration:g} s'
-        f'{"" if recording else ", no recording"}'
+        f'{"" if recording else ", no recording"}{"" if program else ", holding home"}'
     )
     _progress(f'{label} ...')
     outcome = Outcome(label)
@@ -210,80 +248,95 @@ def graph_run(
         for s in sets:
             argv += ['--set', s]
         timeout = 150 + (duration if mode == 'realtime' else 10 * duration)
-        t0 = time.monotonic()
+        t0, meter = time.monotonic(), CpuMeter()
         proc = _start(argv, _env(domain), out)
         try:
             code = _wait(proc, timeout)
         finally:
             _reap(proc)
         outcome.wall_s = time.monotonic() - t0
+        outcome.other_cpu, outcome.steal = meter.stop()
         _finish(outcome, code, out, summary)
     _progress(f'  {_brief(outcome)}')
     return outcome
 
 
-def probe_run(duration: float, executor: str = 'events') -> Outcome:
-    """The plant alone in lockstep (no recording) against the gravity-compensation probe."""
+def _plant_params(summary: Path, duration: float, integrator: str) -> list[str]:
+    """The plant's ROS arguments for a probe run: lockstep 1 kHz, recording off."""
     from hexapod_control.graph import DEFAULT_PARAMS
-    from hexapod_control.ros_domain import private_domain
     from hexapod_kinematics.geometry import find_config_file
 
-    label = f'lockstep 1000 Hz plant + gravity probe, {duration:g} s'
+    args = ['--ros-args', '-r', f'__ns:=/{NAMESPACE}']
+    args += ['--params-file', str(find_config_file(DEFAULT_PARAMS))]
+    for p in (
+        'timing.mode:=lockstep',
+        'timing.rate:=1000.0',
+        f'timing.duration:={float(duration)}',
+        f'plant.summary_path:={summary}',
+        'recording.enabled:=false',
+        f'plant.integrator:={integrator}',
+    ):
+        args += ['-p', p]
+    return args
+
+
+def probe_run(duration: float, composed: bool = False, integrator: str = 'rk4') -> Outcome:
+    """The plant in lockstep (no recording) against the gravity-compensation probe: in two
+    processes, or (``composed``) both nodes in one process on one EventsExecutor."""
+    from hexapod_control.ros_domain import private_domain
+
+    where = 'one process' if composed else 'two processes'
+    label = f'lockstep 1000 Hz plant ({integrator}) + gravity probe, {where}, {duration:g} s'
     _progress(f'{label} ...')
     outcome = Outcome(label)
     with tempfile.TemporaryDirectory(prefix='bench-loop-') as tmp, private_domain() as domain:
         tmp = Path(tmp)
         summary, out, probe_out = tmp / 'summary.json', tmp / 'plant.txt', tmp / 'probe.txt'
         env = _env(domain)
-        exe = Path(sys.prefix) / 'bin' / 'plant'
-        plant = [str(exe)] if exe.exists() else [sys.executable, '-m', 'hexapod_sim.nodes.plant']
-        plant += ['--executor', executor, '--ros-args', '-r', f'__ns:=/{NAMESPACE}']
-        plant += ['--params-file', str(find_config_file(DEFAULT_PARAMS))]
-        for p in (
-            'timing.mode:=lockstep',
-            'timing.rate:=1000.0',
-            f'timing.duration:={float(duration)}',
-            f'plant.summary_path:={summary}',
-            'recording.enabled:=false',
-        ):
-            plant += ['-p', p]
-        probe = [sys.executable, str(Path(__file__).resolve()), '--probe', '--executor', executor]
-        t0 = time.monotonic()
+        me = [sys.executable, str(Path(__file__).resolve())]
+        if composed:
+            plant = [*me, '--probe-with-plant', *_plant_params(summary, duration, integrator)]
+            probe = None
+        else:
+            exe = Path(sys.prefix) / 'bin' / 'plant'
+            plant = (
+                [str(exe)] if exe.exists() else [sys.executable, '-m', 'hexapod_sim.nodes.plant']
+            )
+            plant += _plant_params(summary, duration, integrator)
+            probe = [*me, '--probe']
+        t0, meter = time.monotonic(), CpuMeter()
         procs = []
+        code = None
         try:
-            procs.append(_start(probe, env, probe_out))
+            if probe:
+                procs.append(_start(probe, env, probe_out))
             procs.append(_start(plant, env, out))
-            code = _wait(procs[1], 150 + 10 * duration)
-            if procs[0].poll() is not None and code is None:
+            code = _wait(procs[-1], 150 + 10 * duration)
+            if probe and procs[0].poll() is not None and code is None:
                 outcome.error = f'probe exited with {procs[0].returncode}'
         finally:
             for proc in reversed(procs):
                 _reap(proc)
         outcome.wall_s = time.monotonic() - t0
+        outcome.other_cpu, outcome.steal = meter.stop()
         _finish(outcome, code, out, summary)
-        if outcome.error:
+        if outcome.error and probe:
             outcome.tail += '\n--- probe:\n' + _tail(probe_out, 6)
     _progress(f'  {_brief(outcome)}')
     return outcome
 
 
-def probe_main(executor: str = 'events') -> int:
-    """``--probe``: answer each measurement with the home pose's gravity holding forces."""
+def _gravity_probe(context=None):
+    """A node answering each measurement with the home pose's gravity holding forces (raw CDR,
+    the measurement's stamp copied into a prebuilt reply)."""
     import struct
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
 
     from hexapod_kinematics import cdr
     from hexapod_kinematics.geometry import LEG_NAMES, load_preset
-    from hexapod_kinematics.nodes.common import (
-        LOOP_PUB_QOS,
-        LOOP_SUB_QOS,
-        make_executor,
-        spin,
-        tune_garbage_collector,
-    )
+    from hexapod_kinematics.nodes.common import LOOP_PUB_QOS, LOOP_SUB_QOS
     from hexapod_sim.model import ClosedChainModel
 
     preset = load_preset(PRESET)
@@ -294,10 +347,9 @@ def probe_main(executor: str = 'events') -> int:
     stamp = slice(encoder.stamp, encoder.stamp + 8)  # header.stamp: first field of both messages
     assert encoder.stamp == 4 and struct.calcsize('<iI') == 8
 
-    rclpy.init()
-    node = rclpy.create_node('gravity_probe', namespace=NAMESPACE)
-    ex = make_executor(executor)
-    ex.add_node(node)
+    node = rclpy.create_node(
+        'gravity_probe', namespace=NAMESPACE, context=context, use_global_arguments=False
+    )
     pub = node.create_publisher(JointState, 'legs/effort_command', LOOP_PUB_QOS)
 
     def on_joints(data: bytes) -> None:
@@ -305,14 +357,41 @@ def probe_main(executor: str = 'events') -> int:
         pub.publish(bytes(reply))
 
     node.create_subscription(JointState, 'legs/joint_states', on_joints, LOOP_SUB_QOS, raw=True)
+    return node
+
+
+def probe_main(executor: str = 'events', with_plant: list[str] | None = None) -> int:
+    """``--probe``: the gravity probe alone; ``--probe-with-plant <ros args>``: the plant node
+    and the probe in this process on one executor (the plant drives time)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    from hexapod_kinematics.nodes.common import make_executor, spin, tune_garbage_collector
+
+    rclpy.init(args=['bench_loop', *(with_plant or [])])
+    ex = make_executor(executor)
+    nodes = [_gravity_probe()]
+    if with_plant is not None:
+        from hexapod_sim.nodes.plant import PlantNode
+
+        nodes.append(PlantNode())
+    for node in nodes:
+        ex.add_node(node)
     tune_garbage_collector()
     try:
-        spin(ex)
+        if with_plant is not None:
+            nodes[-1].run(ex)
+        else:
+            spin(ex)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        for node in reversed(nodes):
+            if hasattr(node, 'close'):
+                node.close()
         ex.shutdown()
-        node.destroy_node()
+        for node in nodes:
+            node.destroy_node()
         rclpy.try_shutdown()
     return 0
 
@@ -321,8 +400,9 @@ def probe_main(executor: str = 'events') -> int:
 
 
 def _brief(o: Outcome) -> str:
+    load = f'; other load {o.other_cpu:.2f} cores, steal {o.steal:.2f}'
     if not o.ok:
-        return f'FAILED ({o.error}) after {o.wall_s:.1f} s'
+        return f'FAILED ({o.error}) after {o.wall_s:.1f} s{load}'
     s = o.summary
     text = (
         f'done in {o.wall_s:.1f} s: p50 {s["latency_p50_us"]:.0f} µs, '
@@ -331,7 +411,7 @@ def _brief(o: Outcome) -> str:
     )
     if o.loop_wall_s:
         text += f', {s["ticks"] / o.loop_wall_s:.0f} ticks/s'
-    return text
+    return text + load
 
 
 def _row(section: str, name: str, o: Outcome, target: str = '', met=None, result='') -> dict:
@@ -345,6 +425,8 @@ def _row(section: str, name: str, o: Outcome, target: str = '', met=None, result
         'error': o.error,
         'tail': o.tail,
         'wall_s': o.wall_s,
+        'other_cpu': o.other_cpu,
+        'steal': o.steal,
     }
     if o.ok:
         s = o.summary
@@ -390,42 +472,48 @@ def _lockstep_result(o: Outcome) -> tuple[str, float | None]:
     return f'{hz:.0f} ticks/s, {1e6 / hz:.0f} µs/tick, RTF {rtf:.2f}x', rtf
 
 
-def _search(layout: str, known: dict[float, Outcome], seconds: float) -> tuple[dict, list]:
-    """Highest ladder rate with misses outside stalls <= 1 %, from the known samples out."""
+def _search(
+    layout: str, known: dict[float, Outcome], seconds: float, max_new: int = len(LADDER)
+) -> dict:
+    """Highest ladder rate with misses outside stalls <= 1 %, walking from 1 kHz (a known sample)
+    up while it holds, else down until it does; at most ``max_new`` new runs."""
     samples: dict[float, Outcome] = dict(known)
+    new: list[float] = []
 
-    def sample(rate: float) -> Outcome:
+    def good(rate: float) -> bool:
         if rate not in samples:
+            if len(new) >= max_new:
+                return False
+            new.append(rate)
             samples[rate] = graph_run(layout, 'events', 'realtime', rate, seconds)
-        return samples[rate]
-
-    def good(o: Outcome) -> bool:
+        o = samples[rate]
         return o.ok and o.summary['miss_rate_outside_stalls'] <= SEARCH_MAX_MISS
 
     i = LADDER.index(1000)
     best = None
-    if good(sample(LADDER[i])):
+    if good(LADDER[i]):
         best = LADDER[i]
         for rate in LADDER[i + 1 :]:
-            if not good(sample(rate)):
+            if not good(rate):
                 break
             best = rate
     else:
         for rate in reversed(LADDER[:i]):
-            if good(sample(rate)):
+            if good(rate):
                 best = rate
                 break
     tried = ', '.join(
-        f'{r:g}: {100 * o.summary["miss_rate_outside_stalls"]:.2f} %' if o.ok else f'{r:g}: failed'
+        f'{r:g}{"" if r in new else "*"}: '
+        + (f'{100 * o.summary["miss_rate_outside_stalls"]:.2f}' if o.ok else 'failed')
         for r, o in sorted(samples.items(), reverse=True)
     )
+    tried = f'out % at Hz {tried} (* = the --seconds row above)'
     name = f'highest realtime rate {layout}/events'
     if best is None:
         o = samples[min(samples)]
-        return _row('4', name, o, '<= 1 % out', False, f'none of the ladder ({tried})'), []
+        return _row('4', name, o, '<= 1 % out', False, f'no rate tried met it; {tried}')
     top = ' (top of the ladder)' if best == LADDER[-1] else ''
-    row = _row('4', name, samples[best], '<= 1 % out', True, f'{best:g} Hz{top}; {tried}')
-    return row, [o for r, o in samples.items() if r not in known]
+    return _row('4', name, samples[best], '<= 1 % out', True, f'{best:g} Hz{top}; {tried}')
 
 
 def rows(quick: bool = False, seconds: float | None = None) -> list[dict]:
@@ -436,14 +524,20 @@ def rows(quick: bool = False, seconds: float | None = None) -> list[dict]:
     lock_s = 3.0 if quick else 10.0
     out: list[dict] = []
     rt: dict[tuple[str, str, float], Outcome] = {}
+
+    def realtime(section: str, layout: str, executor: str, rate: float) -> None:
+        o = graph_run(layout, executor, 'realtime', rate, seconds)
+        rt[layout, executor, rate] = o
+        out.append(_realtime_row(section, o, layout, rate))
+        if not o.ok:  # e.g. the platform driven out of its workspace: the loop without motion
+            retry = graph_run(layout, executor, 'realtime', rate, seconds, program=False)
+            retry.label += ' (retry)'
+            out.append(_realtime_row(section, retry, layout, rate))
+
     for layout in ('processes', 'composed'):
         for executor in ('events', 'single'):
-            o = graph_run(layout, executor, 'realtime', 1000, seconds)
-            rt[layout, executor, 1000] = o
-            out.append(_realtime_row('1', o, layout, 1000))
-    o = graph_run('processes', 'events', 'realtime', 500, seconds)
-    rt['processes', 'events', 500] = o
-    out.append(_realtime_row('2', o, 'processes', 500))
+            realtime('1', layout, executor, 1000)
+    realtime('2', 'processes', 'events', 500)
 
     for layout in ('processes', 'composed'):
         o = graph_run(layout, 'events', 'lockstep', 1000, lock_s)
@@ -452,12 +546,12 @@ def rows(quick: bool = False, seconds: float | None = None) -> list[dict]:
 
     for layout in ('processes', 'composed'):
         known = {r: o for (lay, ex, r), o in rt.items() if lay == layout and ex == 'events'}
-        row, _ = _search(layout, known, short)
-        out.append(row)
+        out.append(_search(layout, known, short, max_new=1 if quick else len(LADDER)))
 
-    o = probe_run(5.0 if quick else 20.0)
-    result, rtf = _lockstep_result(o)
-    out.append(_row('5', o.label, o, 'RTF >= 10x', rtf is not None and rtf >= 10, result))
+    for composed, integrator in ((False, 'rk4'), (True, 'rk4'), (True, 'semi_implicit_euler')):
+        o = probe_run(5.0 if quick else 20.0, composed=composed, integrator=integrator)
+        result, rtf = _lockstep_result(o)
+        out.append(_row('5', o.label, o, 'RTF >= 10x', rtf is not None and rtf >= 10, result))
     o = graph_run('composed', 'events', 'lockstep', 1000, lock_s, recording=False)
     result, _ = _lockstep_result(o)
     out.append(_row('5', o.label + ' (comparison)', o, result=result))
@@ -477,18 +571,20 @@ SECTIONS = {
 
 def _num(row: dict, key: str, fmt: str, scale: float = 1.0) -> str:
     v = row.get(key)
-    return '-' if v is None else format(v * scale, fmt)
+    if v is None:
+        return '-'
+    return format(v if scale == 1.0 else v * scale, fmt)
 
 
 def format_rows(table: list[dict]) -> str:
     w = max(len(r['name']) for r in table)
     head = (
-        f'{"run":<{w}}  {"p50 µs":>7} {"p99 µs":>7} {"miss %":>7} {"out %":>6} {"stalls":>6}  '
-        f'{"target":<28} {"met":<7} result'
+        f'{"run":<{w}}  {"p50 µs":>7} {"p99 µs":>7} {"miss %":>7} {"out %":>6} {"stalls":>6} '
+        f'{"other":>5}  {"target":<28} {"met":<7} result'
     )
     lines = [
         'whole-graph loop (out % = misses outside VM stalls; latency = measurement published '
-        '-> its command received)',
+        f'-> its command received; other = CPU cores busy outside the run, of {os.cpu_count()})',
         head,
     ]
     section = None
@@ -502,8 +598,8 @@ def format_rows(table: list[dict]) -> str:
         lines.append(
             f'{r["name"]:<{w}}  {_num(r, "p50_us", ".0f"):>7} {_num(r, "p99_us", ".0f"):>7} '
             f'{_num(r, "miss_rate", ".2f", 100):>7} '
-            f'{_num(r, "miss_rate_outside_stalls", ".2f", 100):>6} {_num(r, "stalls", "d"):>6}  '
-            f'{r["target"] or "-":<28} {met:<7} {result}'
+            f'{_num(r, "miss_rate_outside_stalls", ".2f", 100):>6} {_num(r, "stalls", "d"):>6} '
+            f'{_num(r, "other_cpu", ".2f"):>5}  {r["target"] or "-":<28} {met:<7} {result}'
         )
         if not r['ok']:
             failures.append(r)
@@ -520,7 +616,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument('--probe', action='store_true', help=argparse.SUPPRESS)
     p.add_argument('--executor', default='events', help=argparse.SUPPRESS)
-    opts = p.parse_args(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == '--probe-with-plant':
+        return probe_main('events', with_plant=argv[1:])
+    opts = p.parse_args(argv)
     if opts.probe:
         return probe_main(opts.executor)
     started = time.monotonic()

@@ -53,6 +53,9 @@ def _state(preset):
 
 
 def _plant(preset, **kwargs) -> PlantSimulator:
+    # The drift of the timed steps would reach an end stop, and a braked step costs nothing:
+    # the step rows time free motion (the check itself is in the step: one leg IK).
+    kwargs.setdefault('end_stops', False)
     sim = PlantSimulator(preset, PlantConfig(**kwargs))
     sim.reset(W=np.array([0.005, -0.004, 0.003, 0.05, -0.04, 0.06]))
     return sim
@@ -145,6 +148,12 @@ def rows(quick: bool = False) -> list[dict]:
         sim = _plant(preset, **kwargs)
         hold = sim.model.gravity_forces(sim.position, sim.rotation)
         add(f'PlantSimulator.step ({name})', _time_calls(lambda s=sim, h=hold: s.step(h), n))
+        assert not sim.brake_engaged, 'a braked step would time nothing'
+    sim = _plant(preset, integrator='rk4', end_stops=True)
+    hold = sim.model.gravity_forces(sim.position, sim.rotation)
+    add('PlantSimulator.step (rk4, end stops on)', _time_calls(lambda: sim.step(hold), n // 4))
+    assert not sim.brake_engaged, 'a braked step would time nothing'
+
     sim = _plant(preset)
     add('PlantSimulator.measure (ideal)', _time_calls(sim.measure, n))
     noisy = SensorConfig(length_resolution=1e-5, rate_noise_std=1e-4, force_noise_std=0.15)

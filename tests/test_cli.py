@@ -38,6 +38,11 @@ def test_cli_commands_a_running_graph(graph, ros_env):
     assert 'guard' in status.stdout and 'mode: passing' in status.stdout
     halt = _cli(ros_env, 'halt')
     assert halt.returncode == 0, halt.stdout + halt.stderr
+    reset = _cli(ros_env, 'reset')  # every latch answers (nothing latched: plant says so)
+    assert 'no answer' not in reset.stderr, reset.stdout + reset.stderr
+    assert 'plant/reset: ok: no fault' in reset.stdout, reset.stdout
+    for name in ('guard/reset', 'controller/reset'):
+        assert f'{name}: ' in reset.stdout, reset.stdout
     graph.processes.assert_alive()
 
 

@@ -221,7 +221,14 @@ def test_realtime_mode_runs_on_the_wall_clock(node_processes, rclpy_context, spi
     probe = Probe(rclpy_context, lambda t, *_: HOLD)
     try:
         _start_plant(
-            node_processes, tmp_path, '-p', 'timing.mode:=realtime', '-p', 'timing.duration:=1.0'
+            node_processes,
+            tmp_path,
+            '-p',
+            'timing.mode:=realtime',
+            '-p',
+            'timing.duration:=1.0',
+            '-p',
+            'timing.warmup:=0.1',
         )
         import time
 
@@ -230,8 +237,9 @@ def test_realtime_mode_runs_on_the_wall_clock(node_processes, rclpy_context, spi
         wall = time.monotonic() - t0
         values = probe.plant_status()
         assert values['mode'] == 'realtime'
-        assert int(values['ticks']) >= 990
-        assert wall > 0.95, f'1 s of realtime simulation took {wall:.2f} s of wall time'
+        # the first 0.1 s run in lockstep and are not counted; the other 0.9 s on the wall clock
+        assert 890 <= int(values['ticks']) <= 901, values['ticks']
+        assert wall > 0.88, f'0.9 s of realtime simulation took {wall:.2f} s of wall time'
         assert float(values['latency_p50_us']) > 0.0
         # Timing quality is measured in bench/, not asserted here (shared, noisy VM).
         assert int(values['deadline_misses']) < int(values['ticks'])

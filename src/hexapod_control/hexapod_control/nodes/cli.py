@@ -5,7 +5,7 @@ answers), for users without the ros2 CLI and for scripts.
     hexapod waypoints FILE.yaml [--no-wait]       # [{position, orientation_zxz_deg, time}, ...]
     hexapod validate X Y Z [--zxz-deg ...]         # would the guard accept a move there? (VMO?)
     hexapod halt                                   # decelerate within limits to a stop
-    hexapod reset                                  # guard/reset, then controller/reset
+    hexapod reset                                  # plant/reset, guard/reset, controller/reset
     hexapod status                                 # guard/state, controller and observer status
 
 Positions in metres in the base frame ``hexapod_base``, angles in degrees (Euler z-x-z, the
@@ -252,7 +252,7 @@ def _run(opts, client: Client, executor, msg) -> int:
         return EXIT_OK if result[0] else EXIT_REJECTED
     if opts.action == 'reset':
         code = EXIT_OK
-        for name in ('guard/reset', 'controller/reset'):
+        for name in ('plant/reset', 'guard/reset', 'controller/reset'):
             result = _call(client, executor, name, timeout)
             if result is None:
                 print(f'{name}: no answer', file=sys.stderr)

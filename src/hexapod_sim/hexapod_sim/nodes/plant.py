@@ -11,7 +11,9 @@ Timing (``timing.mode``):
 - ``realtime``: ticks on a wall-clock grid (sleep until ``timing.busy_wait`` before the tick, then
   busy-wait, polling the executor). A command missing when tick k+1 is due is a deadline miss; the
   plant then holds the last command (zero-order hold). Ticks the plant itself overslept are
-  simulated (held command) but not published, and counted as misses.
+  simulated (held command) but not published, and counted as misses. The first
+  ``timing.warmup`` (sim) run in lockstep and are not counted: the graph's first-call costs
+  (compiled-kernel loads, ~5-20 ms each) are paid before the deadlines start.
 - ``lockstep``: tick k+1 is published right after the command answering tick k arrives; after
   ``timing.lockstep_timeout`` (wall) without it the tick is a miss and the last command is held.
   Deterministic: the same run twice gives the same decoded log.
@@ -126,6 +128,19 @@ class PlantNode(Node):
                 0.0,
                 1.0,
             )
+        )
+        self.warmup_ticks = round(
+            declare(
+                self,
+                'timing.warmup',
+                0.1,
+                'realtime: the first s (sim) run in lockstep, not counted, so every node pays its '
+                'first-call costs (compiled-kernel loads) before the deadlines start',
+                0.0,
+                60.0,
+            )
+            * 1e9
+            / self.period_ns
         )
         self.start_timeout_ns = round(
             1e9
@@ -304,6 +319,8 @@ class PlantNode(Node):
         self.next_diag_ns = 0
         self.next_markers_ns = 0
         self.finished = False
+        self.lockstep_now = self.mode == 'lockstep'  # publish tick k+1 on the answer to tick k
+        self.counted_from = 0  # ticks before this one (the realtime warm-up) are not counted
         self.running = False  # False during the start handshake
         self.handshake_answer_ns = 0  # the latest answer to tick 0 during the handshake
         self.record_wait_ns = 5_000_000_000  # the most the start waits for the recorder's matches
@@ -491,7 +508,7 @@ class PlantNode(Node):
                 self.sim.set_brake(False)
         if first and k == self.k_pub and self.k_ready == k and self.running:
             self._step(k, effort)
-            if self.mode == 'lockstep' and not self.finished:
+            if self.lockstep_now and not self.finished:
                 self.stats.close_tick(k, None)
                 self._publish_tick(k + 1, 0)
 
@@ -509,6 +526,7 @@ class PlantNode(Node):
                 if self.mode == 'lockstep':
                     self._run_lockstep(executor)
                 else:
+                    self._warm_up(executor)
                     self._run_realtime(executor)
                 self._drain(executor)
         finally:
@@ -568,14 +586,33 @@ class PlantNode(Node):
         self.get_logger().info(f'loop closed: running {self.mode} at {1e9 / self.period_ns:g} Hz')
         return True
 
-    def _run_lockstep(self, executor) -> None:
+    def _warm_up(self, executor) -> None:
+        """Realtime: the first ``timing.warmup`` run in lockstep and are left out of the
+        statistics. The first ticks through the graph load compiled kernels for the argument
+        types they meet (numba specialisations, ~5-20 ms each) and allocate; on a wall-clock grid
+        those one-off costs would miss ticks and trip the controller's watchdog, as a real
+        machine's software would if its drives were enabled before the loop had run."""
+        if self.warmup_ticks <= 0 or self.finished:
+            return
+        self.lockstep_now = True
+        self._run_lockstep(executor, until=self.warmup_ticks)
+        self.lockstep_now = False
+        k = self.k_pub
+        self.counted_from = k  # decided at tick k+1's deadline, on the wall clock
+        self._window_first = max(self._window_first, k)
+        for key in self._totals:
+            self._totals[key] = 0
+        self.get_logger().info(f'warm-up done ({k} ticks in lockstep): realtime from tick {k}')
+
+    def _run_lockstep(self, executor, until: int | None = None) -> None:
         if not self.finished and self.k_pub == 0:
             self.stats.close_tick(0, None)
             self._publish_tick(1, 0)
         recording = self.recorder is not None
         ok = self.context.ok  # 1.8 µs a call (a lock): checked every 64 iterations;
         n = 0  # spin_once raises ExternalShutdownException on SIGINT/SIGTERM anyway
-        while not self.finished and (n & 63 or ok()):
+        end = until if until is not None else 1 << 62
+        while not self.finished and self.k_pub < end and (n & 63 or ok()):
             n += 1
             executor.spin_once(timeout_sec=0.002)
             k = self.k_pub
@@ -590,8 +627,8 @@ class PlantNode(Node):
 
     def _run_realtime(self, executor) -> None:
         P = self.period_ns
-        origin = pc()  # tick 1 is due one period from now
-        k = 1
+        k = self.k_pub + 1  # tick 1 (or the one after the warm-up) is due one period from now
+        origin = pc() - (k - 1) * P
         busy = self.busy_wait_ns
         recording = self.recorder is not None
         ok = self.context.ok
@@ -650,7 +687,7 @@ class PlantNode(Node):
         for key in self._totals:
             self._totals[key] += getattr(s, key)
         if final:
-            total = self.stats.summary()
+            total = self.stats.summary(self.counted_from)
         else:
             total = dataclasses.replace(
                 s,
@@ -711,7 +748,7 @@ class PlantNode(Node):
                 self._send(self.diag_pub, final)
             elif self.recorder is not None:  # after SIGINT: not published, but in the log
                 self.recorder.record_own(self.diag_pub, data=serialize_message(final))
-            summary = self.stats.summary().as_dict()
+            summary = self.stats.summary(self.counted_from).as_dict()
             summary.update(
                 mode=self.mode,
                 rate_hz=1e9 / self.period_ns,
