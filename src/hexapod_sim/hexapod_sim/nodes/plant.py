@@ -13,7 +13,9 @@ Timing (``timing.mode``):
   plant then holds the last command (zero-order hold). Ticks the plant itself overslept are
   simulated (held command) but not published, and counted as misses. The first
   ``timing.warmup`` (sim) run in lockstep and are not counted: the graph's first-call costs
-  (compiled-kernel loads, ~5-20 ms each) are paid before the deadlines start.
+  (compiled-kernel loads, ~5-20 ms each) are paid before the deadlines start. ``/clock`` t_k
+  goes out once tick k is answered (``timing.clock_after_answer``), so the reference chain it
+  drives runs in the tick's slack rather than between the measurement and its command.
 - ``lockstep``: tick k+1 is published right after the command answering tick k arrives; after
   ``timing.lockstep_timeout`` (wall) without it the tick is a miss and the last command is held.
   Deterministic: the same run twice gives the same decoded log.
@@ -141,6 +143,13 @@ class PlantNode(Node):
             )
             * 1e9
             / self.period_ns
+        )
+        self.clock_after_answer = declare(
+            self,
+            'timing.clock_after_answer',
+            True,
+            'realtime: publish /clock t_k once tick k is answered (or at its deadline) instead of '
+            'before the measurement',
         )
         self.start_timeout_ns = round(
             1e9
@@ -320,6 +329,8 @@ class PlantNode(Node):
         self.next_markers_ns = 0
         self.finished = False
         self.lockstep_now = self.mode == 'lockstep'  # publish tick k+1 on the answer to tick k
+        self.defer_clock = False  # realtime (after start-up and warm-up): see _flush_clock
+        self.clock_pending = -1  # the /clock stamp waiting for its tick's answer
         self.counted_from = 0  # ticks before this one (the realtime warm-up) are not counted
         self.running = False  # False during the start handshake
         self.handshake_answer_ns = 0  # the latest answer to tick 0 during the handshake
@@ -426,7 +437,11 @@ class PlantNode(Node):
             self.sim.set_brake(True)
             self.brake_engagements += 1
         lengths, rates, forces = self.sim.measure()
-        self._send(self.clock_pub, self.clock_bytes.encode(t_ns))
+        self._flush_clock()
+        if self.defer_clock:
+            self.clock_pending = t_ns  # sent once tick k is answered (see _flush_clock)
+        else:
+            self._send(self.clock_pub, self.clock_bytes.encode(t_ns))
         js = self.js_bytes.encode(t_ns, lengths, rates, forces)
         t_pub = pc()
         self._send(self.js_pub, js)
@@ -441,6 +456,17 @@ class PlantNode(Node):
             )
         if self.duration_ns and t_ns >= self.duration_ns:
             self.finished = True
+
+    def _flush_clock(self) -> None:
+        """Realtime: ``/clock`` t_k goes out when tick k's command is in (or at its deadline),
+        not before the measurement. Everything the clock drives (the trajectory's reference for
+        tick k+1, then guard and ik) then runs in the tick's slack: in one process on one
+        executor, which runs callbacks in arrival order, it would otherwise sit between the
+        measurement and the command that answers it. The reference is published a tick ahead,
+        so it is still in before it is needed."""
+        if self.clock_pending >= 0:
+            self._send(self.clock_pub, self.clock_bytes.encode(self.clock_pending))
+            self.clock_pending = -1
 
     def _step(self, k: int, command: np.ndarray) -> None:
         """Integrate [t_k, t_k+1] with ``command``; the state of tick k+1 is then ready.
@@ -499,6 +525,8 @@ class PlantNode(Node):
         if not self.running and k == 0:
             self.handshake_answer_ns = t_rcv
         first = self.stats.answer(k, t_rcv)
+        if first and k == self.k_pub:
+            self._flush_clock()
         if k > self.command_tick:
             self.command[:] = effort
             self.command_tick = k
@@ -534,6 +562,7 @@ class PlantNode(Node):
 
     def _drain(self, executor, wall_s: float = 0.5) -> None:
         """At the end of the run, let the last tick's answer arrive (so the log is complete)."""
+        self._flush_clock()
         k = self.k_pub
         deadline = pc() + int(wall_s * 1e9)
         while rclpy.ok(context=self.context) and pc() < deadline:
@@ -627,6 +656,7 @@ class PlantNode(Node):
 
     def _run_realtime(self, executor) -> None:
         P = self.period_ns
+        self.defer_clock = self.clock_after_answer
         k = self.k_pub + 1  # tick 1 (or the one after the warm-up) is due one period from now
         origin = pc() - (k - 1) * P
         busy = self.busy_wait_ns
