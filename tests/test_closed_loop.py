@@ -196,7 +196,7 @@ class Client:
         self.sim = 0
         self.statuses = []
         self.node.create_subscription(Clock, '/clock', self._clock, 10)
-        self.node.create_subscription(
+        self.status_sub = self.node.create_subscription(
             DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QOS
         )
         self.pose_pub = self.node.create_publisher(
@@ -223,7 +223,11 @@ def test_commands_over_topics_are_validated_and_tracked(graph, rclpy_context, sp
     try:
         assert spin(
             client.ex,
-            lambda: client.sim >= 200_000_000 and client.pose_pub.get_subscription_count() > 0,
+            lambda: (
+                client.sim >= 200_000_000
+                and client.pose_pub.get_subscription_count() > 0
+                and client.status_sub.get_publisher_count() > 0
+            ),  # or a status could be missed
             timeout=180,
         )
         target = HOME + np.array([0.008, -0.006, 0.01])

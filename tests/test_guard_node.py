@@ -47,10 +47,10 @@ class Client:
         self.statuses, self.validations, self.states = [], [], []
         n = self.node
         n.create_subscription(Clock, '/clock', self.on_clock, 10)
-        n.create_subscription(
+        self.status_sub = n.create_subscription(
             DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QOS
         )
-        n.create_subscription(
+        self.validation_sub = n.create_subscription(
             DiagnosticStatus, 'guard/validation', self.validations.append, COMMAND_QOS
         )
         n.create_subscription(DiagnosticArray, 'guard/state', self.states.append, LATCHED_QOS)
@@ -93,6 +93,9 @@ def test_unsafe_commands_are_rejected_and_nothing_unsafe_reaches_the_legs(
                 c.sim >= 100_000_000
                 and c.pose_pub.get_subscription_count()
                 and c.validate_pub.get_subscription_count()
+                # the answers are volatile: their readers must be matched before we ask
+                and c.status_sub.get_publisher_count()
+                and c.validation_sub.get_publisher_count()
             ),
             timeout=180,
         ), 'graph not up'

@@ -90,10 +90,12 @@ class Client(Node):
         self.validations: list[DiagnosticStatus] = []
         self.guard_state: DiagnosticArray | None = None
         self.other: dict[str, DiagnosticStatus] = {}
-        self.create_subscription(
+        # Answers are volatile: a command goes out only once its answer's subscription is
+        # matched too, or the answer could be published before this reader is known.
+        self.status_sub = self.create_subscription(
             DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QOS
         )
-        self.create_subscription(
+        self.validation_sub = self.create_subscription(
             DiagnosticStatus, 'guard/validation', self.validations.append, COMMAND_QOS
         )
         self.create_subscription(
@@ -124,7 +126,10 @@ def _print_status(status: DiagnosticStatus) -> None:
 
 
 def _command(client: Client, executor, publisher, msg, wait: bool, timeout: float) -> int:
-    if not _spin_until(executor, lambda: publisher.get_subscription_count() > 0, timeout):
+    def matched():
+        return publisher.get_subscription_count() > 0 and client.status_sub.get_publisher_count()
+
+    if not _spin_until(executor, matched, timeout):
         print(f'no subscriber on {publisher.topic_name}: is the graph running?', file=sys.stderr)
         return EXIT_TIMEOUT
     seen = len(client.statuses)
@@ -232,7 +237,12 @@ def _run(opts, client: Client, executor, msg) -> int:
         return _command(client, executor, client.traj_pub, msg, not opts.no_wait, timeout)
     if opts.action == 'validate':
         if not _spin_until(
-            executor, lambda: client.validate_pub.get_subscription_count(), timeout
+            executor,
+            lambda: (
+                client.validate_pub.get_subscription_count()
+                and client.validation_sub.get_publisher_count()
+            ),
+            timeout,
         ):
             print('no guard node answers guard/validate', file=sys.stderr)
             return EXIT_TIMEOUT
