@@ -31,10 +31,11 @@ Rows:
    250 Hz) until it does, with ``--seconds``/3 s runs (the 500 Hz processes sample is row 2's).
 5. **lockstep real-time factor, gravity-compensation probe**: the plant node (recording off)
    and a probe that answers every ``legs/joint_states`` with the home pose's gravity holding
-   forces (raw CDR, the measurement's stamp), in two processes (``--probe``) and in one process
-   on one EventsExecutor (``--probe-with-plant``): the plant's own cost per tick plus one DDS
-   round trip. Target >= 10x. The full graph in lockstep (composed, recording off) is the
-   comparison row.
+   forces plus a leg-space PD around the home lengths (raw CDR, the measurement's stamp), in
+   two processes (``--probe``) and in one process on one EventsExecutor
+   (``--probe-with-plant``): the plant's own cost per tick plus one DDS round trip. A run in
+   which the plant braked is reported as failed (braked steps cost nothing). Target >= 10x.
+   The full graph in lockstep (composed, recording off) is the comparison row.
 
 Wall time of a lockstep loop is taken from the plant's own log lines (``loop closed: running``
 at the end of the start-up handshake, ``loop: {...}`` when the run ends; ROS log timestamps are
@@ -202,6 +203,14 @@ def _finish(outcome: Outcome, code: int | None, out: Path, summary: Path) -> Out
     return outcome
 
 
+def _braked(outcome: Outcome) -> str:
+    """Why the plant braked during the run ('' if it did not)."""
+    s = outcome.summary or {}
+    if not s.get('brake_engagements'):
+        return ''
+    return s.get('fault') or 'commands stopped (the controller held or fell silent)'
+
+
 def _wait(proc: subprocess.Popen, timeout: float) -> int | None:
     try:
         return proc.wait(timeout=timeout)
@@ -320,6 +329,10 @@ def probe_run(duration: float, composed: bool = False, integrator: str = 'rk4') 
         outcome.wall_s = time.monotonic() - t0
         outcome.other_cpu, outcome.steal = meter.stop()
         _finish(outcome, code, out, summary)
+        if outcome.error is None and _braked(outcome):
+            # a braked plant steps for free: not a sample of the plant's cost
+            outcome.error = f'the plant braked: {_braked(outcome)}'[:160]
+            outcome.tail = _tail(out)
         if outcome.error and probe:
             outcome.tail += '\n--- probe:\n' + _tail(probe_out, 6)
     _progress(f'  {_brief(outcome)}')
@@ -327,8 +340,10 @@ def probe_run(duration: float, composed: bool = False, integrator: str = 'rk4') 
 
 
 def _gravity_probe(context=None):
-    """A node answering each measurement with the home pose's gravity holding forces (raw CDR,
-    the measurement's stamp copied into a prebuilt reply)."""
+    """A node answering each measurement with the home pose's gravity holding forces plus a
+    leg-space PD around the home leg lengths (raw CDR in and out). Constant forces alone are no
+    stiffness: the platform would drift off its unstable equilibrium into an end stop, and a
+    braked plant steps for free."""
     import struct
 
     import rclpy
@@ -341,9 +356,14 @@ def _gravity_probe(context=None):
 
     preset = load_preset(PRESET)
     g = preset.geometry
+    import numpy as np
+
     hold = ClosedChainModel(preset).gravity_forces(g.home_position, g.home_rotation)
+    legs = g.home_position + np.asarray(g.platform_points) @ g.home_rotation.T - g.base_points
+    rho_home = np.linalg.norm(legs, axis=1)
+    kp, kd = 2e3, 60.0  # N/m, N·s/m: ~10 Hz on this platform's masses
     encoder = cdr.JointStateEncoder(LEG_NAMES, position=False, velocity=False, effort=True)
-    reply = bytearray(encoder.encode(0, effort=hold))
+    reader = cdr.JointStateReader(LEG_NAMES)
     stamp = slice(encoder.stamp, encoder.stamp + 8)  # header.stamp: first field of both messages
     assert encoder.stamp == 4 and struct.calcsize('<iI') == 8
 
@@ -353,6 +373,8 @@ def _gravity_probe(context=None):
     pub = node.create_publisher(JointState, 'legs/effort_command', LOOP_PUB_QOS)
 
     def on_joints(data: bytes) -> None:
+        _, _, lengths, rates, _ = reader(data)
+        reply = bytearray(encoder.encode(0, effort=hold + kp * (rho_home - lengths) - kd * rates))
         reply[stamp] = data[stamp]
         pub.publish(bytes(reply))
 
@@ -457,6 +479,8 @@ def _realtime_row(section: str, o: Outcome, layout: str, rate: float) -> dict:
     result = ''
     if o.ok:
         result = f'{o.summary["ticks"]} ticks, max {o.summary["latency_max_us"]:.0f} µs'
+        if _braked(o):
+            result += f'; plant braked: {_braked(o)}'[:90]
     return _row(section, o.label, o, target, met, result)
 
 
@@ -469,7 +493,10 @@ def _lockstep_result(o: Outcome) -> tuple[str, float | None]:
     s = o.summary
     hz = s['ticks'] / o.loop_wall_s
     rtf = s['sim_time_s'] / o.loop_wall_s
-    return f'{hz:.0f} ticks/s, {1e6 / hz:.0f} µs/tick, RTF {rtf:.2f}x', rtf
+    text = f'{hz:.0f} ticks/s, {1e6 / hz:.0f} µs/tick, RTF {rtf:.2f}x'
+    if _braked(o):  # braked ticks cost nothing: the rate is not the loop's
+        return f'{text}; plant braked, not a valid rate: {_braked(o)}'[:120], None
+    return text, rtf
 
 
 def _search(

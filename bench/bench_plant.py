@@ -78,6 +78,7 @@ def _gravity_compensation_loop(preset, integrator: str, ticks: int) -> tuple[flo
         f = controller_model.gravity_forces(p, R) + kp * (rho_ref - rho) - kd * rhod
         sim.step(f)
         samples.append(time.perf_counter_ns() - t0)
+    assert not sim.brake_engaged, 'the loop drove the plant into an end stop: no sample'
     return _stats(samples)
 
 

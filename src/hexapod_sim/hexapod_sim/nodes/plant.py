@@ -784,6 +784,8 @@ class PlantNode(Node):
                 rate_hz=1e9 / self.period_ns,
                 sim_time_s=t_ns * 1e-9,
                 rejected_commands=self.rejected,
+                brake_engagements=self.brake_engagements,
+                fault=self.fault,
             )
             self.get_logger().info(
                 'loop: '
