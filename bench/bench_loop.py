@@ -344,28 +344,24 @@ def _gravity_probe(context=None):
     leg-space PD around the home leg lengths (raw CDR in and out). Constant forces alone are no
     stiffness: the platform would drift off its unstable equilibrium into an end stop, and a
     braked plant steps for free."""
-    import struct
 
     import rclpy
     from sensor_msgs.msg import JointState
 
     from hexapod_kinematics import cdr
     from hexapod_kinematics.geometry import LEG_NAMES, load_preset
+    from hexapod_kinematics.inverse_kinematics import leg_lengths
     from hexapod_kinematics.nodes.common import LOOP_PUB_QOS, LOOP_SUB_QOS
     from hexapod_sim.model import ClosedChainModel
 
     preset = load_preset(PRESET)
     g = preset.geometry
-    import numpy as np
 
     hold = ClosedChainModel(preset).gravity_forces(g.home_position, g.home_rotation)
-    legs = g.home_position + np.asarray(g.platform_points) @ g.home_rotation.T - g.base_points
-    rho_home = np.linalg.norm(legs, axis=1)
+    rho_home = leg_lengths(g, g.home_position, g.home_rotation)
     kp, kd = 2e3, 60.0  # N/m, N·s/m: ~10 Hz on this platform's masses
     encoder = cdr.JointStateEncoder(LEG_NAMES, position=False, velocity=False, effort=True)
     reader = cdr.JointStateReader(LEG_NAMES)
-    stamp = slice(encoder.stamp, encoder.stamp + 8)  # header.stamp: first field of both messages
-    assert encoder.stamp == 4 and struct.calcsize('<iI') == 8
 
     node = rclpy.create_node(
         'gravity_probe', namespace=NAMESPACE, context=context, use_global_arguments=False
@@ -373,10 +369,8 @@ def _gravity_probe(context=None):
     pub = node.create_publisher(JointState, 'legs/effort_command', LOOP_PUB_QOS)
 
     def on_joints(data: bytes) -> None:
-        _, _, lengths, rates, _ = reader(data)
-        reply = bytearray(encoder.encode(0, effort=hold + kp * (rho_home - lengths) - kd * rates))
-        reply[stamp] = data[stamp]
-        pub.publish(bytes(reply))
+        stamp, _, lengths, rates, _ = reader(data)
+        pub.publish(encoder.encode(stamp, effort=hold + kp * (rho_home - lengths) - kd * rates))
 
     node.create_subscription(JointState, 'legs/joint_states', on_joints, LOOP_SUB_QOS, raw=True)
     return node

@@ -15,6 +15,7 @@ from sensor_msgs.msg import JointState
 
 from hexapod_kinematics import conversions as cv
 from hexapod_kinematics.geometry import load_preset
+from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.nodes.common import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS, make_executor
 from hexapod_sim.mcap_log import LogReader
 from hexapod_sim.model import ClosedChainModel
@@ -306,7 +307,7 @@ def test_end_stop_latches_the_brake_until_plant_reset(
     from std_srvs.srv import Trigger
 
     g = PRESET.geometry
-    rho_home = np.linalg.norm(HOME + g.platform_points @ g.home_rotation.T - g.base_points, axis=1)
+    rho_home = leg_lengths(g, HOME, g.home_rotation)
     state = {'phase': 'push'}
 
     def policy(t, lengths, rates):
@@ -340,9 +341,7 @@ def test_end_stop_latches_the_brake_until_plant_reset(
         held = np.array([p for s, p in sorted(probe.truth.items()) if s > t_fault])
         assert np.ptp(held, axis=0).max() < 1e-12, 'the platform moved while the fault latched'
         assert held[0][2] > HOME[2] + 0.01, 'it should have stopped near the top of its stroke'
-        lengths = np.linalg.norm(
-            held[0] + g.platform_points @ g.home_rotation.T - g.base_points, axis=1
-        )
+        lengths = leg_lengths(g, held[0], g.home_rotation)
         assert (lengths > np.asarray(g.leg_length_max) - 1e-3).any()
 
         assert reset.wait_for_service(timeout_sec=10)

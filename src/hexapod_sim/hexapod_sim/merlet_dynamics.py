@@ -42,6 +42,9 @@ from hexapod_kinematics.geometry import (
     RobotPreset,
 )
 from hexapod_kinematics.rotations import exp_so3
+from hexapod_sim._kernels import ERR_POSE_NONFINITE as KERNEL_POSE_NONFINITE
+from hexapod_sim._kernels import OK as KERNEL_OK
+from hexapod_sim._kernels import check_rotation, solve6
 
 OK = 0
 ERR_POSE_NONFINITE = 1
@@ -51,7 +54,6 @@ ERR_SINGULAR = 4
 ERR_INPUT_NONFINITE = 5
 
 ROTATION_TOLERANCE = 1e-6
-PIVOT_TOLERANCE = 1e-12
 
 
 class MerletInputError(ValueError):
@@ -75,38 +77,9 @@ _MESSAGES = {
 
 
 @njit(cache=True)
-def _gauss6(A, b, x):
-    """x = A⁻¹ b for a 6x6 A (partial pivoting); A and b are not modified."""
-    M = np.empty((6, 7))
-    scale = 0.0
-    for r in range(6):
-        for c in range(6):
-            M[r, c] = A[r, c]
-            scale = max(scale, abs(A[r, c]))
-        M[r, 6] = b[r]
-    if not scale > 0.0:
-        return ERR_SINGULAR
-    for k in range(6):
-        piv = k
-        for r in range(k + 1, 6):
-            if abs(M[r, k]) > abs(M[piv, k]):
-                piv = r
-        if not abs(M[piv, k]) > PIVOT_TOLERANCE * scale:
-            return ERR_SINGULAR
-        for c in range(k, 7):
-            tmp = M[k, c]
-            M[k, c] = M[piv, c]
-            M[piv, c] = tmp
-        for r in range(k + 1, 6):
-            f = M[r, k] / M[k, k]
-            for c in range(k, 7):
-                M[r, c] -= f * M[k, c]
-    for k in range(5, -1, -1):
-        s = M[k, 6]
-        for c in range(k + 1, 6):
-            s -= M[k, c] * x[c]
-        x[k] = s / M[k, k]
-    return OK
+def _solve6(A, b, x):
+    """x = A⁻¹ b (``_kernels.solve6``, this module's status codes)."""
+    return OK if solve6(A, b, x) == KERNEL_OK else ERR_SINGULAR
 
 
 @njit(cache=True)
@@ -124,24 +97,10 @@ def merlet_terms(p, R, W, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, hx, jinv):
     GC_r (3,) m vector G→C in the platform frame; I_r (3, 3) kg m² about G, platform axes;
     J (6,) kg m² leg inertias about A_i; g (3,) m/s².
     """
-    s = 0.0
-    for r in range(3):
-        s += p[r]
-        for c in range(3):
-            s += R[r, c]
-    if not math.isfinite(s):
+    pose = check_rotation(p, R, ROTATION_TOLERANCE)
+    if pose == KERNEL_POSE_NONFINITE:
         return ERR_POSE_NONFINITE
-    err = 0.0
-    for r in range(3):
-        for c in range(3):
-            d = R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c]
-            err = max(err, abs(d - (1.0 if r == c else 0.0)))
-    det = (
-        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
-    )
-    if not err < ROTATION_TOLERANCE or det < 0.0:
+    if pose != KERNEL_OK:  # not orthonormal, or a reflection
         return ERR_NOT_ROTATION
     if not math.isfinite(W[0] + W[1] + W[2] + W[3] + W[4] + W[5]):
         return ERR_TWIST_NONFINITE
@@ -264,7 +223,7 @@ def merlet_forward(p, R, W, tau, ext, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, h
         rhs[c] = s
     if not math.isfinite(rhs[0] + rhs[1] + rhs[2] + rhs[3] + rhs[4] + rhs[5]):
         return ERR_INPUT_NONFINITE
-    return _gauss6(Mx, rhs, out)
+    return _solve6(Mx, rhs, out)
 
 
 @njit(cache=True)
@@ -285,7 +244,7 @@ def merlet_inverse(p, R, W, Wd, ext, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, hx
     for r in range(6):
         for c in range(6):
             JT[r, c] = jinv[c, r]
-    return _gauss6(JT, rhs, out)
+    return _solve6(JT, rhs, out)
 
 
 def combine_rigid_bodies(a: RigidBodyInertia, b: RigidBodyInertia) -> RigidBodyInertia:

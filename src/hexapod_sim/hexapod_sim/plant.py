@@ -278,8 +278,7 @@ class PlantSimulator:
     def leg_lengths_out_of_range(self) -> np.ndarray:
         """(6,) bool: legs outside the preset's [leg_length_min, leg_length_max]."""
         rho, _ = self.leg_lengths_and_rates()
-        g = self.preset.geometry
-        return (rho < g.leg_length_min) | (rho > g.leg_length_max)
+        return (rho < self._rho_min) | (rho > self._rho_max)
 
     def energy(self) -> tuple[float, float]:
         """(kinetic J, potential J) of the whole chain at the current state."""

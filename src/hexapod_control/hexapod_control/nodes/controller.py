@@ -43,6 +43,7 @@ from hexapod_kinematics.nodes.common import (
     ThrottledLog,
     declare,
     declare_robot,
+    declare_tick_period_ns,
     describe,
     run_node,
 )
@@ -56,8 +57,7 @@ class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
         preset = declare_robot(self)
-        rate = declare(self, 'timing.rate', 1000.0, 'plant tick rate, Hz', 1.0, 100000.0)
-        self.period_ns = round(1e9 / rate)
+        self.period_ns = declare_tick_period_ns(self)
         timing_mode = declare(self, 'timing.mode', 'lockstep', "'lockstep' or 'realtime'")
         self.mode = self.declare_parameter(
             'controller.mode', 'computed_torque',
@@ -126,7 +126,7 @@ class ControllerNode(Node):
             1e7,
         )
         self.core = ComputedTorqueController(
-            self.model, preset.geometry, gains, hold, force_limit, 1.0 / rate
+            self.model, preset.geometry, gains, hold, force_limit, self.period_ns * 1e-9
         )
         self.estimate_timeout_ns = int(
             1e9

@@ -40,6 +40,7 @@ from hexapod_kinematics.nodes.common import (
     ConfigError,
     declare,
     declare_robot,
+    declare_tick_period_ns,
     run_node,
 )
 
@@ -50,8 +51,7 @@ class TrajectoryNode(Node):
     def __init__(self, **kwargs):
         super().__init__('trajectory', **kwargs)
         preset = declare_robot(self)
-        rate = declare(self, 'timing.rate', 1000.0, 'plant tick rate, Hz', 1.0, 100000.0)
-        self.period_ns = round(1e9 / rate)
+        self.period_ns = declare_tick_period_ns(self)
         motion = preset.raw.get('motion') or {}
         defaults = TrajectoryLimits.from_mapping(motion) if motion else None
         try:
@@ -193,19 +193,23 @@ class TrajectoryNode(Node):
 
     # --- commands -----------------------------------------------------------------------------
 
-    def on_target_pose(self, msg: PoseStamped) -> None:
-        if msg.header.frame_id != cv.BASE_FRAME:
-            self._status(
-                'ERROR',
-                'rejected',
-                f'frame_id must be {cv.BASE_FRAME!r}, got {msg.header.frame_id!r}',
-            )
-            return
-        t = self._command_time(cv.stamp_to_ns(msg.header.stamp))
+    def _accepted_time(self, header, joint_names=None) -> float | None:
+        """The start time of a command with this header (and joint names), or None after
+        publishing why it is rejected (wrong frame or joints, time going backwards)."""
+        reason = None
+        if header.frame_id != cv.BASE_FRAME:
+            reason = f'frame_id must be {cv.BASE_FRAME!r}, got {header.frame_id!r}'
+        elif joint_names is not None and list(joint_names) != [cv.PLATFORM_JOINT]:
+            reason = f'joint_names must be [{cv.PLATFORM_JOINT!r}], got {list(joint_names)}'
+        t = None if reason else self._command_time(cv.stamp_to_ns(header.stamp))
         if t is None:
-            self._status(
-                'ERROR', 'rejected', 'time going backwards: stamp older than the previous command'
-            )
+            reason = reason or 'time going backwards: stamp older than the previous command'
+            self._status('ERROR', 'rejected', reason)
+        return t
+
+    def on_target_pose(self, msg: PoseStamped) -> None:
+        t = self._accepted_time(msg.header)
+        if t is None:
             return
         q = msg.pose.orientation
         p = msg.pose.position
@@ -213,25 +217,8 @@ class TrajectoryNode(Node):
         self._report_events()
 
     def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
-        if msg.header.frame_id != cv.BASE_FRAME:
-            self._status(
-                'ERROR',
-                'rejected',
-                f'frame_id must be {cv.BASE_FRAME!r}, got {msg.header.frame_id!r}',
-            )
-            return
-        if list(msg.joint_names) != [cv.PLATFORM_JOINT]:
-            self._status(
-                'ERROR',
-                'rejected',
-                f'joint_names must be [{cv.PLATFORM_JOINT!r}], got {list(msg.joint_names)}',
-            )
-            return
-        t = self._command_time(cv.stamp_to_ns(msg.header.stamp))
+        t = self._accepted_time(msg.header, msg.joint_names)
         if t is None:
-            self._status(
-                'ERROR', 'rejected', 'time going backwards: stamp older than the previous command'
-            )
             return
         try:
             waypoints = [_waypoint(pt) for pt in msg.points]

@@ -87,6 +87,11 @@ class Fault:
     unit: str
     message: str
 
+    @classmethod
+    def input(cls, label: str, t: float, message: str, source: str = 'input') -> Fault:
+        """An input fault (malformed or discontinuous input): no margin to report."""
+        return cls(source, INPUT, source, label, t, -math.inf, '', message)
+
 
 @dataclasses.dataclass(frozen=True)
 class BrakeProfile:
@@ -239,16 +244,7 @@ class RuntimeGuard:
             rep = GuardReport(
                 self.config, np.full(kn.K, np.inf), np.zeros(kn.N_AUX), kn.S_NON_FINITE
             )
-            return rep, Fault(
-                'input',
-                INPUT,
-                'input',
-                'measured',
-                t,
-                -math.inf,
-                '',
-                f'measured pose malformed: {exc}',
-            )
+            return rep, Fault.input('measured', t, f'measured pose malformed: {exc}')
         status = self._ev.check_into(
             p, R, self._zero6, self._zero6, False, self._measured_m, self._measured_aux
         )
@@ -257,16 +253,7 @@ class RuntimeGuard:
             self.config, self._measured_m.copy(), self._measured_aux.copy(), status, threshold=thr
         )
         if status != kn.S_OK:
-            return rep, Fault(
-                'input',
-                INPUT,
-                'input',
-                'measured',
-                t,
-                -math.inf,
-                '',
-                f'measured pose: {STATUS_MESSAGES[status]}',
-            )
+            return rep, Fault.input('measured', t, f'measured pose: {STATUS_MESSAGES[status]}')
         bad = np.nonzero(self._measured_m < thr)[0]
         if bad.size:
             return rep, self._fault_from_slot(
@@ -377,9 +364,7 @@ class RuntimeGuard:
                 ref_arrays = _as_arrays(reference)
             except (TypeError, ValueError, AttributeError) as exc:
                 ref_reason = f'reference malformed: {exc}'
-                fault = fault or Fault(
-                    'input', INPUT, 'input', 'reference', t, -math.inf, '', ref_reason
-                )
+                fault = fault or Fault.input('reference', t, ref_reason)
             if ref_arrays is not None:
                 p, R, W, Wd = ref_arrays
                 status, first_v, first_band = self._ev.runtime_check(p, R, W, Wd)
@@ -388,7 +373,7 @@ class RuntimeGuard:
                 brake_T = float(ev.aux[kn.X_BRAKE_TIME])
                 if status != kn.S_OK:
                     ref_reason = f'reference: {STATUS_MESSAGES[status]}'
-                    f = Fault('input', INPUT, 'input', 'reference', t, -math.inf, '', ref_reason)
+                    f = Fault.input('reference', t, ref_reason)
                 elif first_v >= 0:
                     f = self._fault_from_slot(
                         'reference',
@@ -417,9 +402,7 @@ class RuntimeGuard:
                     f = None
                     jump = self._continuity(t, p, R, W) if self._mode == PASSING else None
                     if jump is not None:
-                        f = Fault(
-                            'continuity', INPUT, 'continuity', 'reference', t, -math.inf, '', jump
-                        )
+                        f = Fault.input('reference', t, jump, source='continuity')
                         ref_reason = jump
                     ref_ok = f is None
                 fault = fault or f

@@ -118,6 +118,13 @@ def declare(node: Node, name: str, default, description: str, low=None, high=Non
     return value
 
 
+def declare_tick_period_ns(node: Node) -> int:
+    """Declare ``timing.rate`` (the plant's tick rate, Hz; the graph shares one) and return the
+    tick period in integer nanoseconds (tick k is at k · period)."""
+    rate = declare(node, 'timing.rate', 1000.0, 'plant tick rate, Hz', 1.0, 100000.0)
+    return round(1e9 / rate)
+
+
 def declare_robot(node: Node) -> RobotPreset:
     """Declare ``robot.preset`` and the DESIGN.md geometry parameters; return the validated preset.
 

@@ -33,6 +33,7 @@ from hexapod_kinematics.nodes.common import (
     ThrottledLog,
     declare,
     declare_robot,
+    declare_tick_period_ns,
     run_node,
 )
 from hexapod_kinematics.path import PathSample
@@ -45,8 +46,7 @@ class GuardNode(Node):
         super().__init__('guard', **kwargs)
         preset = declare_robot(self)
         self.config = GuardConfig.from_preset(preset)
-        rate = declare(self, 'timing.rate', 1000.0, 'plant tick rate, Hz', 1.0, 100000.0)
-        self.period_ns = round(1e9 / rate)
+        self.period_ns = declare_tick_period_ns(self)
         g = preset.geometry
         self.guard = RuntimeGuard(
             self.config,

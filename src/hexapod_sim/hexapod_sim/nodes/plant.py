@@ -64,6 +64,7 @@ from hexapod_kinematics.nodes.common import (
     ThrottledLog,
     declare,
     declare_robot,
+    declare_tick_period_ns,
     run_node,
 )
 from hexapod_kinematics.rotations import euler_zxz_to_matrix
@@ -96,8 +97,7 @@ class PlantNode(Node):
         self.mode = declare(self, 'timing.mode', 'lockstep', f'one of {MODES}')
         if self.mode not in MODES:
             raise ConfigError(f'timing.mode must be one of {MODES}, got {self.mode!r}')
-        rate = declare(self, 'timing.rate', 1000.0, 'tick rate, Hz', 1.0, 100000.0)
-        self.period_ns = round(1e9 / rate)
+        self.period_ns = declare_tick_period_ns(self)
         self.duration_ns = round(
             1e9
             * declare(
