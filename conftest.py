@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from hexapod_control.ros_domain import domain_env, private_domain
+from hexapod_kinematics.ros.domain import domain_env, private_domain
 
 BIN = Path(sys.prefix) / 'bin'
 

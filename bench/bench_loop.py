@@ -130,7 +130,7 @@ class Outcome:
 
 
 def _env(domain: int) -> dict[str, str]:
-    from hexapod_control.ros_domain import domain_env
+    from hexapod_kinematics.ros.domain import domain_env
 
     env = domain_env(domain)
     env['RCUTILS_CONSOLE_OUTPUT_FORMAT'] = LOG_FORMAT
@@ -228,7 +228,7 @@ def graph_run(
     program: bool = True,
 ) -> Outcome:
     """The whole graph through ``bringup`` on a private domain; the plant's summary."""
-    from hexapod_control.ros_domain import private_domain
+    from hexapod_kinematics.ros.domain import private_domain
 
     label = (
         f'{mode} {rate:g} Hz {layout}/{executor}, {duration:g} s'
@@ -292,7 +292,7 @@ def _plant_params(summary: Path, duration: float, integrator: str) -> list[str]:
 def probe_run(duration: float, composed: bool = False, integrator: str = 'rk4') -> Outcome:
     """The plant in lockstep (no recording) against the gravity-compensation probe: in two
     processes, or (``composed``) both nodes in one process on one EventsExecutor."""
-    from hexapod_control.ros_domain import private_domain
+    from hexapod_kinematics.ros.domain import private_domain
 
     where = 'one process' if composed else 'two processes'
     label = f'lockstep 1000 Hz plant ({integrator}) + gravity probe, {where}, {duration:g} s'
@@ -348,11 +348,11 @@ def _gravity_probe(context=None):
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from hexapod_kinematics import cdr
+    from hexapod_kinematics.dynamics.closed_chain import ClosedChainModel
     from hexapod_kinematics.geometry import LEG_NAMES, load_preset
     from hexapod_kinematics.inverse_kinematics import leg_lengths
-    from hexapod_kinematics.nodes.common import LOOP_PUB_QOS, LOOP_SUB_QOS
-    from hexapod_sim.model import ClosedChainModel
+    from hexapod_kinematics.ros import cdr
+    from hexapod_kinematics.ros.qos import LOOP_PUB_QOS, LOOP_SUB_QOS
 
     preset = load_preset(PRESET)
     g = preset.geometry
@@ -382,7 +382,7 @@ def probe_main(executor: str = 'events', with_plant: list[str] | None = None) ->
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from hexapod_kinematics.nodes.common import make_executor, spin, tune_garbage_collector
+    from hexapod_kinematics.ros.executor import make_executor, spin, tune_garbage_collector
 
     rclpy.init(args=['bench_loop', *(with_plant or [])])
     ex = make_executor(executor)

@@ -18,9 +18,9 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from hexapod_kinematics.dynamics.closed_chain import ClosedChainModel
+from hexapod_kinematics.dynamics.merlet import MerletModel
 from hexapod_kinematics.geometry import load_preset
-from hexapod_sim.merlet_dynamics import MerletModel
-from hexapod_sim.model import ClosedChainModel
 from hexapod_sim.plant import PlantConfig, PlantSimulator
 from hexapod_sim.sensors import SensorConfig
 

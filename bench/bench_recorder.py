@@ -111,7 +111,7 @@ def rows(quick: bool = False) -> list[dict]:
     from rclpy.serialization import serialize_message
 
     from hexapod_sim.mcap_log import LogWriter
-    from hexapod_sim.nodes.recording import TopicRecorder
+    from hexapod_sim.ros.recorder import TopicRecorder
 
     out = []
     rclpy.init()
@@ -308,9 +308,9 @@ def receive_rows(n: int = 3000) -> list[dict]:
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import JointState
 
-    from hexapod_kinematics.nodes.common import make_executor
+    from hexapod_kinematics.ros.executor import make_executor
     from hexapod_sim.mcap_log import LogWriter
-    from hexapod_sim.nodes.recording import TopicRecorder
+    from hexapod_sim.ros.recorder import TopicRecorder
 
     msg = JointState(name=[f'leg_{i}' for i in range(1, 7)])
     msg.position, msg.velocity, msg.effort = [0.5] * 6, [0.01] * 6, [20.0] * 6
@@ -440,7 +440,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(format_loop_rows(loop_rows(1.5 if opts.quick else 4.0)))
     print()
-    from hexapod_control.ros_domain import private_domain
+    from hexapod_kinematics.ros.domain import private_domain
 
     with private_domain() as domain:
         import os

@@ -1,43 +1,199 @@
-"""The math of each package imports no ROS: a walk over every core module's imports."""
+"""The house rules, checked against the code (DESIGN.md "Layout", STYLE.md "Architecture").
+
+- ``hexapod_control`` and ``hexapod_sim`` never import each other (the controller installs
+  without the simulator); both build on ``hexapod_kinematics``. The whole-graph entry points
+  (bringup, its node list, the launch file, demo) are the exception, like a ROS bringup package.
+- ROS (rclpy, ``*_msgs``, ``*_srvs``, rcl_interfaces, launch, ament_index_python) is imported only
+  under ``*/nodes/``, ``*/ros/``, ``hexapod_control/bringup.py`` and ``launch/``: checked on the
+  source (every import statement, also inside functions) and by importing every other module in
+  a subprocess with those packages blocked, so indirect imports are caught too.
+- Compiled kernels take their primitives from ``hexapod_kinematics.primitives``.
+- Each ``package.xml`` declares what its package imports, nothing else.
+- The README's Layout section and DESIGN.md's layout agree with the tree.
+"""
+
+from __future__ import annotations
 
 import ast
+import json
+import re
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ('hexapod_kinematics', 'hexapod_sim', 'hexapod_control')
-# Modules allowed to talk ROS: node shells, message conversion, the bringup/launcher.
-ROS_SHELL_PARTS = {'nodes', 'conversions', 'bringup', 'launch', 'demo'}
+ROS_TOPS = frozenset(
+    ('rclpy', 'rcl_interfaces', 'launch', 'launch_ros', 'ament_index_python', 'rosidl_runtime_py')
+)
+ENTRY_POINTS = frozenset(
+    ('hexapod_control/bringup.py', 'hexapod_control/graph.py', 'hexapod_control/demo.py')
+)
+"""The whole-graph entry points (and ``launch/``): they may name every package."""
+DESIGN = ROOT.parent / 'shared' / 'DESIGN.md'
 
 
 def _is_ros(module: str) -> bool:
     top = module.split('.')[0]
+    return top in ROS_TOPS or top.endswith(('_msgs', '_srvs')) or top == 'builtin_interfaces'
+
+
+def _modules(pkg: str):
+    """(dotted name, path, path relative to the package's source dir) of every module."""
+    src = ROOT / 'src' / pkg
+    for path in sorted((src / pkg).rglob('*.py')):
+        rel = path.relative_to(src).as_posix()
+        name = rel[:-3].replace('/', '.')
+        if name.endswith('.__init__'):
+            name = name[: -len('.__init__')]
+        yield name, path, rel
+    for path in sorted((src / 'launch').glob('*.py')):
+        yield None, path, path.relative_to(src).as_posix()
+
+
+def _imports(path: Path) -> list[str]:
+    """Every absolute import of a file, including those inside functions."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Import):
+            out += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.append(node.module)
+    return out
+
+
+def _may_import_ros(rel: str) -> bool:
+    parts = rel.split('/')
     return (
-        top in ('rclpy', 'launch', 'launch_ros') or top.endswith('_msgs') or top.endswith('_srvs')
+        'nodes' in parts
+        or 'ros' in parts
+        or rel == 'hexapod_control/bringup.py'
+        or (parts[0] == 'launch')
     )
 
 
-def _core_modules():
-    for pkg in PACKAGES:
-        for path in sorted((ROOT / 'src' / pkg / pkg).rglob('*.py')):
-            rel = path.relative_to(ROOT / 'src' / pkg / pkg)
-            parts = set(rel.with_suffix('').parts)
-            if parts & ROS_SHELL_PARTS:
+def _entry_point(rel: str) -> bool:
+    return rel in ENTRY_POINTS or rel.startswith('launch/')
+
+
+ALL = [(pkg, *m) for pkg in PACKAGES for m in _modules(pkg)]
+CORE = [m for m in ALL if not _may_import_ros(m[3])]
+
+
+@pytest.mark.parametrize(
+    ('pkg', 'module', 'path', 'rel'), [pytest.param(*m, id=f'{m[0]}/{m[3]}') for m in ALL]
+)
+def test_control_and_sim_never_import_each_other(pkg, module, path, rel):
+    other = {'hexapod_control': 'hexapod_sim', 'hexapod_sim': 'hexapod_control'}.get(pkg)
+    if other is None or _entry_point(rel):
+        return
+    bad = [m for m in _imports(path) if m.split('.')[0] == other]
+    assert not bad, f'{pkg}/{rel} imports {bad}: the controller must install without the sim'
+
+
+@pytest.mark.parametrize(
+    ('pkg', 'module', 'path', 'rel'), [pytest.param(*m, id=f'{m[0]}/{m[3]}') for m in CORE]
+)
+def test_core_module_imports_no_ros(pkg, module, path, rel):
+    bad = [m for m in _imports(path) if _is_ros(m)]
+    assert not bad, f'{pkg}/{rel} is outside nodes/ and ros/ but imports ROS: {bad}'
+
+
+_BLOCKING_IMPORTER = r"""
+import importlib, importlib.abc, json, sys
+
+blocked_tops = set(json.loads(sys.argv[1]))
+ros = json.loads(sys.argv[2])
+
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        top = name.split('.')[0]
+        is_ros = ros and (top in blocked_tops or top.endswith(('_msgs', '_srvs')))
+        if is_ros or (not ros and top in blocked_tops):
+            raise ImportError(f'blocked by the architecture test: {name}')
+        return None
+
+sys.meta_path.insert(0, Block())
+failed = {}
+for name in json.loads(sys.argv[3]):
+    try:
+        importlib.import_module(name)
+    except Exception as exc:  # report every failure, not only the first
+        failed[name] = f'{type(exc).__name__}: {exc}'
+print(json.dumps(failed))
+"""
+
+
+def _import_blocked(modules: list[str], blocked: list[str], ros: bool) -> dict[str, str]:
+    out = subprocess.run(
+        [sys.executable, '-c', _BLOCKING_IMPORTER, json.dumps(blocked), json.dumps(ros),
+         json.dumps(modules)],
+        capture_output=True, text=True, timeout=600, check=False,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_every_core_module_imports_with_ros_blocked():
+    modules = [m[1] for m in CORE if m[1] is not None]
+    assert len(modules) >= 35  # a wrong walk would find none
+    failed = _import_blocked(modules, sorted(ROS_TOPS | {'builtin_interfaces'}), ros=True)
+    assert not failed, f'core modules that need ROS, directly or through an import: {failed}'
+
+
+@pytest.mark.parametrize(('pkg', 'other'), [('hexapod_control', 'hexapod_sim'),
+                                            ('hexapod_sim', 'hexapod_control')])  # fmt: skip
+def test_control_and_sim_import_with_the_other_blocked(pkg, other):
+    modules = [m[1] for m in ALL if m[0] == pkg and m[1] is not None and not _entry_point(m[3])]
+    failed = _import_blocked(modules, [other], ros=False)
+    assert not failed, f'{pkg} modules that need {other}: {failed}'
+
+
+# --- package.xml ----------------------------------------------------------------------------
+
+PYTHON_KEYS = {
+    'numpy': 'python3-numpy',
+    'scipy': 'python3-scipy',
+    'yaml': 'python3-yaml',
+    'matplotlib': 'python3-matplotlib',
+    'pinocchio': 'pinocchio',
+    'numba': 'pip:numba',
+    'ruckig': 'pip:ruckig',
+    'mcap': 'pip:mcap',
+    'mcap_ros2': 'pip:mcap-ros2-support',
+}
+
+
+def _declared(pkg: str) -> set[str]:
+    text = (ROOT / 'src' / pkg / 'package.xml').read_text()
+    tree = ET.fromstring(text)
+    declared = {e.text.strip() for e in tree.iter('exec_depend')}
+    for comment in re.findall(r'<!--(.*?)-->', text, re.S):
+        m = re.search(r'pip:\s*([^\n]*)', comment)
+        if m:
+            declared |= {f'pip:{x}' for x in m.group(1).split()}
+    return declared
+
+
+@pytest.mark.parametrize('pkg', PACKAGES)
+def test_package_xml_declares_what_the_package_imports(pkg):
+    needed = set()
+    for _, path, rel in _modules(pkg):
+        for module in _imports(path):
+            top = module.split('.')[0]
+            if top in sys.stdlib_module_names or top == pkg:
                 continue
-            yield pytest.param(path, id=f'{pkg}/{rel}')
-
-
-@pytest.mark.parametrize('path', list(_core_modules()))
-def test_core_module_imports_no_ros(path):
-    tree = ast.parse(path.read_text(), filename=str(path))
-    found = []
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            found += [a.name for a in node.names if _is_ros(a.name)]
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and _is_ros(node.module or ''):
-            found.append(node.module)
-    assert not found, f'{path} is a core module but imports ROS: {found}'
+            if top == 'hexapod_sim' and _entry_point(rel):
+                continue  # the whole-graph entry points start the plant when it is installed
+            needed.add(PYTHON_KEYS.get(top, top))
+    declared = _declared(pkg)
+    assert needed == declared, (
+        f'{pkg}/package.xml: missing {sorted(needed - declared)}, '
+        f'declared but not imported {sorted(declared - needed)}'
+    )
 
 
 def test_every_package_has_the_ament_python_layout():
@@ -53,3 +209,71 @@ def test_every_package_has_the_ament_python_layout():
             assert (root / rel).is_file(), f'{pkg}: missing {rel}'
         cfg = (root / 'setup.cfg').read_text()
         assert f'$base/lib/{pkg}' in cfg, f'{pkg}: setup.cfg must install scripts to lib/{pkg}'
+
+
+# --- the documented layout ------------------------------------------------------------------
+
+
+def _code_block_after(text: str, heading: str) -> str:
+    m = re.search(rf'^#+ {re.escape(heading)}\b[^\n]*$.*?^```\n(.*?)^```', text, re.S | re.M)
+    assert m, f'no code block under "{heading}"'
+    return m.group(1)
+
+
+def _subpackages(pkg: str) -> set[str]:
+    base = ROOT / 'src' / pkg / pkg
+    return {p.name for p in base.iterdir() if p.is_dir() and (p / '__init__.py').is_file()}
+
+
+def _node_modules(pkg: str) -> set[str]:
+    base = ROOT / 'src' / pkg / pkg / 'nodes'
+    return {p.stem for p in base.glob('*.py') if p.stem != '__init__'}
+
+
+def _entries(block: str) -> dict[str, str]:
+    """First-column path -> the text of its entry (continuation lines included)."""
+    entries: dict[str, str] = {}
+    current = None
+    for line in block.splitlines():
+        if line and not line[0].isspace():
+            current = line.split()[0]
+            entries[current] = line[len(current) :]
+        elif current is not None:
+            entries[current] += ' ' + line.strip()
+    return entries
+
+
+def _check_layout(block: str, where: str, complete: bool) -> None:
+    """Every listed path exists, every ``name/`` a package entry mentions is a subpackage, its
+    node list is its ``nodes/``; ``complete``: every subpackage is mentioned too."""
+    entries = _entries(block)
+    for path, text in entries.items():
+        assert (ROOT / path.rstrip('/')).exists(), f'{where} lists {path}, not in the tree'
+        pkg = path.rstrip('/').removeprefix('src/')
+        if pkg not in PACKAGES:
+            continue
+        mentioned = set(re.findall(r'\b([a-z_]+)/', text)) | (
+            {'nodes'} if 'nodes:' in text else set()
+        )
+        for sub in _subpackages(pkg) if complete else ():
+            assert sub in mentioned, f'{where}: {pkg}/{sub}/ exists but is not in the layout'
+        for sub in mentioned - {'launch'}:
+            assert sub in _subpackages(pkg), f'{where}: {pkg} lists {sub}/, not in the tree'
+        nodes = re.search(r'nodes[:/]\s*\(?([a-z_, ]+)', text)
+        assert nodes, f'{where}: {pkg} names no nodes'
+        listed = {n.strip() for n in nodes.group(1).split(',') if n.strip()}
+        assert listed <= _node_modules(pkg) | {'cli'}, (where, pkg, listed)
+        assert _node_modules(pkg) - {'cli'} <= listed, (where, pkg, _node_modules(pkg), listed)
+    for pkg in PACKAGES:
+        assert f'src/{pkg}' in {p.rstrip('/') for p in entries}, f'{where} leaves out {pkg}'
+
+
+def test_readme_layout_agrees_with_the_tree():
+    _check_layout(
+        _code_block_after((ROOT / 'README.md').read_text(), 'Layout'), 'README.md', complete=True
+    )
+
+
+@pytest.mark.skipif(not DESIGN.is_file(), reason='../shared/DESIGN.md is not beside this clone')
+def test_design_layout_agrees_with_the_tree():
+    _check_layout(_code_block_after(DESIGN.read_text(), 'Layout'), 'DESIGN.md', complete=False)

@@ -20,13 +20,14 @@ from rosgraph_msgs.msg import Clock
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from hexapod_control.bringup import write_overrides
-from hexapod_kinematics import conversions as cv
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
-from hexapod_kinematics.nodes.common import COMMAND_QOS, make_executor
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import make_executor
+from hexapod_kinematics.ros.qos import COMMAND_QOS
 from hexapod_kinematics.rotations import euler_zxz_to_matrix, matrix_to_quaternion
 from hexapod_sim.mcap_log import LogReader
-from hexapod_sim.nodes.recording import deserialize
+from hexapod_sim.ros.recorder import deserialize
 
 pytestmark = pytest.mark.system
 PRESET = load_preset('inria_left_hand')

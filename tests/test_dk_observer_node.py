@@ -12,11 +12,12 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from sensor_msgs.msg import JointState
 
-from hexapod_kinematics import conversions as cv
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.jacobian import inverse_jacobian
-from hexapod_kinematics.nodes.common import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS, make_executor
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import make_executor
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
 from hexapod_kinematics.rotations import exp_so3, rotation_angle_between
 
 pytestmark = pytest.mark.system

@@ -17,15 +17,16 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from hexapod_control.bringup import write_overrides
-from hexapod_kinematics import conversions as cv
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.guard import Evaluator, GuardConfig
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.jacobian import inverse_jacobian
-from hexapod_kinematics.nodes.common import COMMAND_QOS, LATCHED_QOS, LOOP_PUB_QOS, make_executor
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import make_executor
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LATCHED_QOS, LOOP_PUB_QOS
 from hexapod_kinematics.rotations import euler_zxz_to_matrix, rotation_angle_between
 from hexapod_sim.mcap_log import LogReader
-from hexapod_sim.nodes.recording import deserialize
+from hexapod_sim.ros.recorder import deserialize
 
 pytestmark = pytest.mark.system
 PRESET = load_preset('inria_left_hand')

@@ -13,13 +13,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from sensor_msgs.msg import JointState
 
-from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.dynamics.closed_chain import ClosedChainModel
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
-from hexapod_kinematics.nodes.common import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS, make_executor
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import make_executor
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
 from hexapod_sim.mcap_log import LogReader
-from hexapod_sim.model import ClosedChainModel
-from hexapod_sim.nodes.recording import deserialize
+from hexapod_sim.ros.recorder import deserialize
 
 pytestmark = pytest.mark.system
 PRESET = load_preset('inria_left_hand')

@@ -1,15 +1,16 @@
 """A real run replayed into a fresh graph domain (issue 3): the whole graph records a lockstep run
-in one ROS domain; ``replay`` publishes that log into a second, empty domain while the standalone
-recorder records it; the decoded messages of every replayed topic match the original's."""
+in one ROS domain; ``replay`` publishes that log into a second, empty domain while a recorder in
+this test's process records it; the decoded messages of every replayed topic match the
+original's."""
 
 from __future__ import annotations
 
-import sys
+import os
 
 import pytest
 
-from hexapod_sim.mcap_log import LogReader
-from hexapod_sim.nodes.recording import deserialize
+from hexapod_sim.mcap_log import LogReader, LogWriter
+from hexapod_sim.ros.recorder import TopicRecorder, deserialize
 
 pytestmark = pytest.mark.system
 
@@ -38,23 +39,44 @@ def test_a_recorded_run_replayed_into_a_fresh_domain_records_the_same_messages(
     assert len(original['/hexapod/legs/joint_states']) >= 550
 
     out = tmp_path / 'replayed.mcap'
-    recorder = node_processes.start(
-        'recorder',
-        [sys.executable, '-m', 'hexapod_sim.nodes.recording', str(out)],
-        env=second_ros_env,
-    )
-    replay = node_processes.start(
+    _record_while(out, second_ros_env, lambda: node_processes.start(
         'replay',
         ['replay', str(metrics['log']), '--wait', '20', '--rate', '0.5', '--progress', 'off'],
         env=second_ros_env,
-    )
-    assert replay.wait(timeout=120) == 0, node_processes.output('replay')
-    assert recorder.poll() is None, node_processes.output('recorder')
-    node_processes.stop('recorder', timeout=30)  # SIGINT: finalise the file
-    assert recorder.returncode == 0, node_processes.output('recorder')
+    ), node_processes)  # fmt: skip
 
     replayed = _decoded(out)
     # the recorder's own /rosout and the replayed /parameter_events are not part of the run
     for topic, messages in original.items():
         assert topic in replayed, (topic, sorted(replayed))
         assert replayed[topic] == messages, (topic, len(messages), len(replayed[topic]))
+
+
+def _record_while(out, env, start, node_processes, timeout: float = 120.0) -> None:
+    """Record the second domain in this process while the process ``start()`` returns runs."""
+    import time
+
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
+    try:
+        node = rclpy.create_node('recorder', context=context)
+        recorder = TopicRecorder(node, LogWriter(out))
+        executor = EventsExecutor(context=context)
+        executor.add_node(node)
+        proc = start()
+        deadline = time.monotonic() + timeout
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.01)
+        assert proc.poll() == 0, node_processes.output('replay')
+        end = time.monotonic() + 1.0  # what is still on its way
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.01)
+        recorder.close()
+        executor.shutdown()
+        node.destroy_node()
+    finally:
+        context.try_shutdown()

@@ -36,9 +36,10 @@ setup(
     maintainer='hexapod developers',
     maintainer_email='hexapod@example.org',
     description=(
-        '6-UPS Gough-Stewart kinematics: geometry, inverse kinematics, Jacobians, '
-        'certified quasi-Newton direct kinematics, singularity and workspace guard; nodes'
-        ' ik, dk_observer, guard.'
+        'The model of a 6-UPS Gough-Stewart platform and the base of the other packages: '
+        'kinematics, certified direct kinematics, singularity and workspace guard, the dynamic '
+        'model, compiled primitives; the shared ROS plumbing (ros/); nodes ik, dk_observer, '
+        'guard.'
     ),
     license='Apache-2.0',
     entry_points={

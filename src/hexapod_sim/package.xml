@@ -3,22 +3,23 @@
 <package format="3">
   <name>hexapod_sim</name>
   <version>0.1.0</version>
-  <description>Simulated 6-UPS plant with closed-chain Pinocchio dynamics, sensors, timing modes, MCAP recorder, replay and report; nodes plant, replay.</description>
+  <description>The simulated 6-UPS plant (integrators, friction, saturation, end stops, sensors) on the machine model of hexapod_kinematics, MCAP recorder, replay and report; nodes plant, replay.</description>
   <maintainer email="hexapod@example.org">hexapod developers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
   <exec_depend>hexapod_kinematics</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>pinocchio</exec_depend>
-  <!-- From PyPI, not rosdep (installed by the Dockerfile with pip): pin (Pinocchio 4), mcap, mcap-ros2-support. -->
+  <exec_depend>python3-matplotlib</exec_depend>
+  <!-- From PyPI, not rosdep (pip installs them; the Dockerfile too). pip: numba mcap mcap-ros2-support -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -19,8 +19,9 @@ setup(
     maintainer='hexapod developers',
     maintainer_email='hexapod@example.org',
     description=(
-        'Simulated 6-UPS plant with closed-chain Pinocchio dynamics, sensors, timing '
-        'modes, MCAP recorder, replay and report; nodes plant, replay.'
+        'The simulated 6-UPS plant (integrators, friction, saturation, end stops, sensors) on '
+        'the machine model of hexapod_kinematics, MCAP recorder, replay and report; nodes '
+        'plant, replay.'
     ),
     license='Apache-2.0',
     entry_points={

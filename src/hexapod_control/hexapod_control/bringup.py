@@ -29,13 +29,8 @@ from rclpy.executors import ExternalShutdownException
 
 from hexapod_control.graph import DEFAULT_NAMESPACE, DEFAULT_PARAMS, GRAPH, NodeSpec, select
 from hexapod_kinematics.geometry import PresetError, find_config_file
-from hexapod_kinematics.nodes.common import (
-    EXECUTORS,
-    ConfigError,
-    make_executor,
-    spin,
-    tune_garbage_collector,
-)
+from hexapod_kinematics.ros.executor import EXECUTORS, make_executor, spin, tune_garbage_collector
+from hexapod_kinematics.ros.params import ConfigError
 
 WITHOUT_GUARD_REMAP = 'platform/reference_safe:=platform/reference'
 """Without the guard, ik and controller read the trajectory's reference directly."""

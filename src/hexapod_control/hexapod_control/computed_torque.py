@@ -40,7 +40,7 @@ MODES = ('computed_torque', 'pd', 'hold')
 
 
 class DynamicModel(Protocol):
-    """What the controller needs of a dynamic model (hexapod_sim.model / merlet_dynamics)."""
+    """What the controller needs of a dynamic model (``hexapod_kinematics.dynamics``)."""
 
     def inverse_dynamics(self, p, R, twist, accel) -> np.ndarray: ...
 

@@ -32,8 +32,8 @@ import sys
 import time
 from pathlib import Path
 
-from hexapod_control.ros_domain import domain_env, private_domain
 from hexapod_kinematics.geometry import find_config_file
+from hexapod_kinematics.ros.domain import domain_env, private_domain
 from hexapod_sim.report import format_columns, metrics_from_series, plot, read_series
 
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from hexapod_control.computed_torque import ComputedTorqueController, Gains, HoldGains
-from hexapod_control.dynamics import build_model
 from hexapod_control.servo_compiled import servo
+from hexapod_kinematics.dynamics import build_model
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.rotations import exp_so3, log_so3
 

@@ -11,7 +11,6 @@ base coordinates, x_base = p + R x_platform; p is the position of the platform f
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
 import os
@@ -335,6 +334,19 @@ def repository_config_dir() -> Path | None:
     return None
 
 
+AMENT_PACKAGES = Path('share', 'ament_index', 'resource_index', 'packages')
+
+
+def installed_share_dir(package: str) -> Path | None:
+    """``<prefix>/share/<package>`` of the first ``$AMENT_PREFIX_PATH`` prefix whose ament index
+    registers ``package`` (the rule ``ament_index_python`` applies; read here without importing
+    it, so the model of the machine needs no ROS), else None."""
+    for prefix in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+        if prefix and (Path(prefix) / AMENT_PACKAGES / package).is_file():
+            return Path(prefix) / 'share' / package
+    return None
+
+
 def find_config_file(name: str, subdir: str = '') -> Path:
     """Resolve a config file: an existing path; ``$HEXAPOD_CONFIG_DIR``; the source checkout's
     ``config/``; the installed share directory of hexapod_kinematics (colcon/ROS installs).
@@ -350,13 +362,9 @@ def find_config_file(name: str, subdir: str = '') -> Path:
     repo = repository_config_dir()
     if repo is not None:
         roots.append(repo)
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-
-        with contextlib.suppress(PackageNotFoundError, ValueError, OSError):
-            roots.append(Path(get_package_share_directory('hexapod_kinematics')) / 'config')
-    except ImportError:
-        pass
+    share = installed_share_dir('hexapod_kinematics')
+    if share is not None:
+        roots.append(share / 'config')
     for root in roots:
         candidates.append(root / subdir / filename)
     for c in candidates:

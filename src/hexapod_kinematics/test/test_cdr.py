@@ -14,7 +14,7 @@ from trajectory_msgs.msg import (
     MultiDOFJointTrajectoryPoint,
 )
 
-from hexapod_kinematics import cdr
+from hexapod_kinematics.ros import cdr
 
 RNG = np.random.default_rng(7)
 NAMES = [f'leg_{i}' for i in range(1, 7)]

@@ -165,3 +165,16 @@ def test_a_non_rotation_home_orientation_is_rejected():
     B = np.array(TABLE_5_1_B) / 100
     with pytest.raises(PresetError, match='home_orientation: not a rotation'):
         HexapodGeometry(A, B, 0.1, 0.9, home_rotation=2 * np.eye(3))
+
+
+def test_installed_share_dir_follows_the_ament_index(tmp_path, monkeypatch):
+    from hexapod_kinematics.geometry import AMENT_PACKAGES, installed_share_dir
+
+    empty, install = tmp_path / 'empty', tmp_path / 'install'
+    (install / AMENT_PACKAGES).mkdir(parents=True)
+    (install / AMENT_PACKAGES / 'hexapod_kinematics').touch()
+    monkeypatch.setenv('AMENT_PREFIX_PATH', f'{empty}:{install}')
+    assert installed_share_dir('hexapod_kinematics') == install / 'share' / 'hexapod_kinematics'
+    assert installed_share_dir('hexapod_sim') is None
+    monkeypatch.delenv('AMENT_PREFIX_PATH')
+    assert installed_share_dir('hexapod_kinematics') is None

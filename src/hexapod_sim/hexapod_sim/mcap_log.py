@@ -1033,7 +1033,7 @@ def decoded_messages(
 ) -> Iterator[tuple[LogMessage, Any]]:
     """``(message, decoded)`` pairs, decoded by mcap_ros2's DecoderFactory from the log's own
     ros2msg schemas (dynamic classes with the message's fields, not rclpy types; for rclpy
-    objects see ``hexapod_sim.nodes.recording.deserialize``). ``kwargs`` go to
+    objects see ``hexapod_sim.ros.recorder.deserialize``). ``kwargs`` go to
     :meth:`LogReader.messages`."""
     from mcap_ros2.decoder import DecoderFactory
 

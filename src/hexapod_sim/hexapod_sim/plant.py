@@ -13,7 +13,7 @@ One ``step(leg_force_command)`` advances ``dt``:
    *regularised* Coulomb force (tanh, regularisation velocity v_c). It is integrated by
    backward Euler at the current pose, M_W (W⁺ − W) = dt J⁻ᵀ f_fr(J⁻¹ W⁺) with M_W = Gᵀ M G
    the platform-space inertia, solved exactly as a strictly convex minimisation (damped
-   Newton; ``_kernels.friction_correction``): stable for any dt and any v_c (a nearly ideal
+   Newton; ``plant_kernels.friction_correction``): stable for any dt and any v_c (a nearly ideal
    Coulomb law at dt = 1 ms), and it never adds kinetic energy. A regularised law cannot
    stick exactly: under a constant load below F_c a leg creeps at |ρ̇| ≈ v_c·atanh(load/F_c).
    Semi-implicit Euler applies friction to the updated velocity before the position update;
@@ -50,9 +50,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hexapod_kinematics.dynamics.closed_chain import (
+    ClosedChainModel,
+    ModelInputError,
+    as_array,
+    raise_for_status,
+)
 from hexapod_kinematics.geometry import N_LEGS, RigidBodyInertia, RobotPreset
-from hexapod_sim import _kernels as kern
-from hexapod_sim.model import ClosedChainModel, ModelInputError, as_array, raise_for_status
+from hexapod_kinematics.primitives import quaternion_from_matrix
+from hexapod_sim import plant_kernels as kern
 from hexapod_sim.sensors import LegSensors, SensorConfig
 
 INTEGRATORS = ('semi_implicit_euler', 'rk4')
@@ -247,7 +253,7 @@ class PlantSimulator:
     def quaternion(self) -> np.ndarray:
         """(4,) (x, y, z, w) of ``rotation``."""
         out = np.empty(4)
-        kern.quaternion_from_matrix(self._R, out, 0)
+        quaternion_from_matrix(self._R, out, 0)
         return out
 
     @property

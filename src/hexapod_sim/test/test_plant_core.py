@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 
 from hexapod_kinematics.geometry import RigidBodyInertia, load_preset
 from hexapod_kinematics.rotations import exp_so3
-from hexapod_sim import _kernels as kern
+from hexapod_sim import plant_kernels as kern
 from hexapod_sim.plant import PlantConfig, PlantConfigError, PlantInputError, PlantSimulator
 from hexapod_sim.sensors import LegSensors, SensorConfig, SensorConfigError
 
@@ -441,7 +441,7 @@ def test_marker_bytes_equal_the_marker_message():
 
     from hexapod_kinematics.geometry import load_preset
     from hexapod_kinematics.rotations import exp_so3
-    from hexapod_sim.conversions import MarkerBuilder
+    from hexapod_sim.ros.markers import MarkerBuilder
 
     g = load_preset('inria_left_hand').geometry
     builder = MarkerBuilder(g.base_points, g.platform_points, 0.01, 0.25)

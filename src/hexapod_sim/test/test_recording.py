@@ -2,8 +2,9 @@
 topics, QoS, type hashes), what it writes (log and publish times, own messages), and what a
 recording process leaves behind when it is stopped with SIGTERM or killed with SIGKILL.
 
-Run as a script, this file is the publisher process of the process tests:
-``python test_recording.py publish <rate_hz> <seconds>``.
+Run as a script, this file is the publisher and the recorder process of the process tests:
+``python test_recording.py publish <rate_hz> <seconds>``, ``python test_recording.py record OUT``
+(a ``TopicRecorder`` on a node of its own, like ``ros2 bag record`` of the namespace).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from std_msgs.msg import String
 
 from hexapod_sim import msgdefs
 from hexapod_sim.mcap_log import LogReader, LogTruncatedWarning, LogWriter
-from hexapod_sim.nodes.recording import (
+from hexapod_sim.ros.recorder import (
     TopicRecorder,
     deserialize,
     message_class,
@@ -248,7 +249,7 @@ def _start_graph(node_processes, out: Path, rate_hz: int, seconds: float):
     )
     rec = node_processes.start(
         'recorder',
-        [sys.executable, '-m', 'hexapod_sim.nodes.recording', str(out), '--namespace', 'hexapod'],
+        [sys.executable, __file__, 'record', str(out)],
     )
     deadline = time.monotonic() + 20.0
     while 'recording to' not in node_processes.output('recorder'):
@@ -339,6 +340,28 @@ def _publisher_main(rate_hz: float, seconds: float) -> int:
     return 0
 
 
+def _recorder_main(path: str) -> int:
+    """Record ``/hexapod/*``, ``/clock`` and ``/diagnostics`` to ``path`` until SIGINT/SIGTERM."""
+    from rclpy.node import Node
+
+    from hexapod_kinematics.ros.executor import run_node
+
+    class Recorder(Node):
+        def __init__(self):
+            super().__init__('recorder')
+            self.writer = LogWriter(path)
+            self.recorder = TopicRecorder(self, self.writer)
+            self.get_logger().info(f'recording to {path}')
+
+        def close(self) -> None:
+            self.recorder.close()
+            self.get_logger().info(f'wrote {self.writer.message_count} messages to {path}')
+
+    return run_node(Recorder, ['recorder'])
+
+
 if __name__ == '__main__':
     if sys.argv[1:2] == ['publish']:
         sys.exit(_publisher_main(float(sys.argv[2]), float(sys.argv[3])))
+    if sys.argv[1:2] == ['record']:
+        sys.exit(_recorder_main(sys.argv[2]))

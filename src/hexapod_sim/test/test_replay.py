@@ -21,8 +21,8 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from hexapod_sim.mcap_log import LogReader, LogWriter, qos_profile
-from hexapod_sim.nodes.recording import TopicRecorder, deserialize
 from hexapod_sim.nodes.replay import EXIT_BAD_LOG, EXIT_TRUNCATED, describe, parse_args
+from hexapod_sim.ros.recorder import TopicRecorder, deserialize
 
 NS = 1_000_000_000
 BIN = Path(sys.prefix) / 'bin'

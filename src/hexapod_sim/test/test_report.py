@@ -16,7 +16,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.rotations import exp_so3, matrix_to_quaternion
 from hexapod_sim import report
 from hexapod_sim.mcap_log import LogWriter

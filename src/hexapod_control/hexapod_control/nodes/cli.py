@@ -32,10 +32,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
 from std_srvs.srv import Trigger
-from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from hexapod_kinematics import conversions as cv
-from hexapod_kinematics.nodes.common import COMMAND_QOS, LATCHED_QOS, make_executor
+from hexapod_control.ros import conversions as ccv
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import make_executor
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LATCHED_QOS
 from hexapod_kinematics.rotations import euler_zxz_to_matrix, quaternion_to_matrix
 
 EXIT_OK, EXIT_REJECTED, EXIT_USAGE, EXIT_TIMEOUT = 0, 1, 2, 3
@@ -51,34 +53,10 @@ def _rotation(opts) -> np.ndarray:
     return euler_zxz_to_matrix(psi, theta, phi)
 
 
-def _position(values: Sequence[float]) -> np.ndarray:
-    p = np.asarray(values, float)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise ValueError(f'position must be 3 finite numbers (m), got {list(values)}')
-    return p
-
-
 def _waypoints(path: str) -> MultiDOFJointTrajectory:
     with open(path, encoding='utf-8') as f:
         points = yaml.safe_load(f)
-    if not isinstance(points, list) or not points:
-        raise ValueError(f'{path}: expected a list of {{position, orientation_zxz_deg, time}}')
-    msg = MultiDOFJointTrajectory()
-    msg.header.frame_id = cv.BASE_FRAME
-    msg.joint_names = [cv.PLATFORM_JOINT]
-    for i, point in enumerate(points):
-        if not isinstance(point, dict) or 'position' not in point or 'time' not in point:
-            raise ValueError(f'{path}: point {i}: needs position (m) and time (s)')
-        angles = point.get('orientation_zxz_deg', (0.0, 0.0, 0.0))
-        R = euler_zxz_to_matrix(*(math.radians(float(a)) for a in angles))
-        pt = MultiDOFJointTrajectoryPoint()
-        pt.transforms = [cv.transform_to_msg(_position(point['position']), R)]
-        t = float(point['time'])
-        if not (math.isfinite(t) and t > 0):
-            raise ValueError(f'{path}: point {i}: time must be > 0 s, got {t}')
-        pt.time_from_start = cv.ns_to_duration(round(t * 1e9))
-        msg.points.append(pt)
-    return msg
+    return ccv.trajectory_to_msg(points, path)
 
 
 class Client(Node):
@@ -207,7 +185,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     opts = _parser().parse_args(own)
     try:
         if opts.action in ('pose', 'validate'):
-            msg = cv.pose_stamped(_position(opts.xyz), _rotation(opts), 0)
+            msg = cv.pose_stamped(ccv.finite_position(opts.xyz), _rotation(opts), 0)
         elif opts.action == 'waypoints':
             msg = _waypoints(opts.file)
     except (ValueError, OSError, yaml.YAMLError) as exc:

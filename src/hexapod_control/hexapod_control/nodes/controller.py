@@ -31,22 +31,20 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from hexapod_control.computed_torque import MODES, ComputedTorqueController, Gains, HoldGains
-from hexapod_control.dynamics import build_model
-from hexapod_kinematics import cdr
-from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.dynamics import build_model
 from hexapod_kinematics.geometry import LEG_NAMES
-from hexapod_kinematics.nodes.common import (
-    COMMAND_QOS,
-    LOOP_PUB_QOS,
-    LOOP_SUB_QOS,
+from hexapod_kinematics.ros import cdr
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import run_node
+from hexapod_kinematics.ros.log import ThrottledLog
+from hexapod_kinematics.ros.params import (
     ConfigError,
-    ThrottledLog,
     declare,
     declare_robot,
     declare_tick_period_ns,
     describe,
-    run_node,
 )
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
 
 BUFFER = 256
 

@@ -15,7 +15,6 @@ older than the previous command's (time going backwards is rejected).
 
 from __future__ import annotations
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -23,26 +22,24 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from hexapod_control.ros import conversions as ccv
 from hexapod_control.trajectory_generator import (
     TrajectoryGenerator,
     TrajectoryInputError,
     TrajectoryLimits,
-    Waypoint,
 )
 from hexapod_control.trajectory_program import ProgramRunner, compile_program, load_program
-from hexapod_kinematics import cdr
-from hexapod_kinematics import conversions as cv
 from hexapod_kinematics.geometry import find_config_file
-from hexapod_kinematics.nodes.common import (
-    COMMAND_QOS,
-    LOOP_PUB_QOS,
-    LOOP_SUB_QOS,
+from hexapod_kinematics.ros import cdr
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import run_node
+from hexapod_kinematics.ros.params import (
     ConfigError,
     declare,
     declare_robot,
     declare_tick_period_ns,
-    run_node,
 )
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
 
 
 class TrajectoryNode(Node):
@@ -221,7 +218,7 @@ class TrajectoryNode(Node):
         if t is None:
             return
         try:
-            waypoints = [_waypoint(pt) for pt in msg.points]
+            waypoints = [ccv.waypoint_from_msg(pt) for pt in msg.points]
         except ValueError as exc:
             self._status('ERROR', 'rejected', f'bad waypoint: {exc}')
             return
@@ -265,22 +262,6 @@ class TrajectoryNode(Node):
 
 def _list(limits, name: str) -> list[float]:
     return [1.0] * 6 if limits is None else [float(x) for x in getattr(limits, name)]
-
-
-def _waypoint(pt) -> Waypoint:
-    if len(pt.transforms) != 1:
-        raise ValueError(f'each point needs exactly one transform, got {len(pt.transforms)}')
-    tr = pt.transforms[0]
-    twist = cv.twist_from_msg(pt.velocities[0]) if pt.velocities else None
-    accel = cv.twist_from_msg(pt.accelerations[0]) if pt.accelerations else None
-    q = tr.rotation
-    return Waypoint(
-        cv.duration_to_ns(pt.time_from_start) * 1e-9,
-        np.array([tr.translation.x, tr.translation.y, tr.translation.z]),
-        np.array([q.x, q.y, q.z, q.w]),
-        twist,
-        accel,
-    )
 
 
 def main(args=None) -> int:

@@ -18,17 +18,12 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from hexapod_kinematics import conversions as cv
 from hexapod_kinematics.direct_kinematics import CONVERGED, REASONS, DirectKinematics
-from hexapod_kinematics.nodes.common import (
-    COMMAND_QOS,
-    LOOP_PUB_QOS,
-    LOOP_SUB_QOS,
-    ThrottledLog,
-    declare,
-    declare_robot,
-    run_node,
-)
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import run_node
+from hexapod_kinematics.ros.log import ThrottledLog
+from hexapod_kinematics.ros.params import declare, declare_robot
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
 
 
 class DirectKinematicsObserver(Node):

@@ -23,20 +23,13 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from hexapod_kinematics import conversions as cv
 from hexapod_kinematics.guard import GuardConfig, RuntimeGuard, would_accept
-from hexapod_kinematics.nodes.common import (
-    COMMAND_QOS,
-    LATCHED_QOS,
-    LOOP_PUB_QOS,
-    LOOP_SUB_QOS,
-    ThrottledLog,
-    declare,
-    declare_robot,
-    declare_tick_period_ns,
-    run_node,
-)
 from hexapod_kinematics.path import PathSample
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import run_node
+from hexapod_kinematics.ros.log import ThrottledLog
+from hexapod_kinematics.ros.params import declare, declare_robot, declare_tick_period_ns
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LATCHED_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
 
 
 class GuardNode(Node):

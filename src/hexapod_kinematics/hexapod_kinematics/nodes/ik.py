@@ -12,19 +12,14 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 from trajectory_msgs.msg import JointTrajectory, MultiDOFJointTrajectory
 
-from hexapod_kinematics import cdr
-from hexapod_kinematics import conversions as cv
 from hexapod_kinematics.geometry import LEG_NAMES
 from hexapod_kinematics.ik_compiled import LegMotion
-from hexapod_kinematics.nodes.common import (
-    COMMAND_QOS,
-    LOOP_PUB_QOS,
-    LOOP_SUB_QOS,
-    ThrottledLog,
-    declare,
-    declare_robot,
-    run_node,
-)
+from hexapod_kinematics.ros import cdr
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import run_node
+from hexapod_kinematics.ros.log import ThrottledLog
+from hexapod_kinematics.ros.params import declare, declare_robot
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
 
 
 class InverseKinematicsNode(Node):

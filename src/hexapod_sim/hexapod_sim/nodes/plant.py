@@ -30,7 +30,7 @@ names/sizes, NaN, or a stamp that is no tick is rejected with a diagnostic and t
 command is held.
 
 Recording (``recording.enabled``): every topic of the namespace plus ``/clock`` and
-``/diagnostics`` into ``runs/<stamp>.mcap`` (``hexapod_sim.nodes.recording``); the plant's own
+``/diagnostics`` into ``runs/<stamp>.mcap`` (``hexapod_sim.ros.recorder``); the plant's own
 streams are handed to the recorder without a DDS round trip. Finalised on SIGINT/SIGTERM and at
 the end of ``timing.duration``.
 """
@@ -53,25 +53,23 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from hexapod_kinematics import cdr
-from hexapod_kinematics import conversions as cv
+from hexapod_kinematics.dynamics.closed_chain import SingularConfigurationError
 from hexapod_kinematics.geometry import LEG_NAMES
-from hexapod_kinematics.nodes.common import (
-    COMMAND_QOS,
-    LOOP_PUB_QOS,
-    LOOP_SUB_QOS,
+from hexapod_kinematics.ros import cdr
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import run_node
+from hexapod_kinematics.ros.log import ThrottledLog
+from hexapod_kinematics.ros.params import (
     ConfigError,
-    ThrottledLog,
     declare,
     declare_robot,
     declare_tick_period_ns,
-    run_node,
 )
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
 from hexapod_kinematics.rotations import euler_zxz_to_matrix
-from hexapod_sim import conversions as sc
 from hexapod_sim.loop_stats import LoopStats
-from hexapod_sim.model import SingularConfigurationError
 from hexapod_sim.plant import INTEGRATORS, PlantConfig, PlantSimulator
+from hexapod_sim.ros.markers import MarkerBuilder
 from hexapod_sim.sensors import SensorConfig
 
 pc = time.perf_counter_ns
@@ -345,7 +343,7 @@ class PlantNode(Node):
         self.truth_pub = self.create_publisher(PoseStamped, 'platform/pose_truth', LOOP_PUB_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.markers_pub = self.create_publisher(MarkerArray, 'visualization/markers', COMMAND_QOS)
-        self.markers = sc.MarkerBuilder(
+        self.markers = MarkerBuilder(
             preset.geometry.base_points,
             preset.geometry.platform_points,
             float(preset.limits.get('leg_radius', 0.01)),
@@ -372,7 +370,7 @@ class PlantNode(Node):
         """A polled recorder on a node of its own that no executor spins: the loop drains it
         when it has time (``_record``), so recording adds no callback to the loop's path."""
         from hexapod_sim.mcap_log import LogWriter, default_log_path
-        from hexapod_sim.nodes.recording import TopicRecorder
+        from hexapod_sim.ros.recorder import TopicRecorder
 
         target = Path(path) if path else default_log_path(directory)
         # Written by this thread in the loop's slack (no writer thread to contend for the GIL:
@@ -491,7 +489,7 @@ class PlantNode(Node):
         self.brake_engagements += 1
         self.get_logger().error(f'{reason}; latched until plant/reset')
         t_ns = self.sim_time_ns
-        self._send(self.diag_pub, sc.diagnostic_array(t_ns, [self._status(t_ns)]))
+        self._send(self.diag_pub, cv.diagnostic_array(t_ns, [self._status(t_ns)]))
 
     def on_reset(self, _request, response):
         if not self.fault:
@@ -706,7 +704,7 @@ class PlantNode(Node):
         t_ns = self.sim_time_ns
         if t_ns >= self.next_diag_ns:
             self.next_diag_ns = t_ns + self.diag_period_ns
-            self._send(self.diag_pub, sc.diagnostic_array(t_ns, [self._status(t_ns)]))
+            self._send(self.diag_pub, cv.diagnostic_array(t_ns, [self._status(t_ns)]))
 
     def _status(self, t_ns: int, final: bool = False) -> DiagnosticStatus:
         # The whole run's statistics only at the end (O(ticks)); in between, the window since
@@ -773,7 +771,7 @@ class PlantNode(Node):
         self._closed = True
         t_ns = self.sim_time_ns
         if self.stats.decided:
-            final = sc.diagnostic_array(t_ns, [self._status(t_ns, final=True)])
+            final = cv.diagnostic_array(t_ns, [self._status(t_ns, final=True)])
             if rclpy.ok(context=self.context):
                 self._send(self.diag_pub, final)
             elif self.recorder is not None:  # after SIGINT: not published, but in the log

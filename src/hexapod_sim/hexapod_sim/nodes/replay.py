@@ -38,7 +38,7 @@ from rclpy.utilities import remove_ros_args
 
 from hexapod_sim import msgdefs
 from hexapod_sim.mcap_log import LogError, LogReader, LogTruncatedWarning
-from hexapod_sim.nodes.recording import message_class, replay_qos
+from hexapod_sim.ros.recorder import message_class, replay_qos
 
 EXIT_BAD_LOG = 2
 EXIT_TRUNCATED = 3
@@ -228,7 +228,7 @@ def main(args: Sequence[str] | None = None) -> int:
     node = executor = None
     code = EXIT_TRUNCATED if reader.truncated else 0
     try:
-        from hexapod_kinematics.nodes.common import make_executor
+        from hexapod_kinematics.ros.executor import make_executor
 
         node = ReplayNode(reader, opts)
         executor = make_executor('events')

@@ -1,4 +1,4 @@
-"""The ROS side of MCAP logs: a recorder a node embeds, a standalone ``recorder`` node, and the
+"""The ROS side of MCAP logs: the recorder a node embeds (the plant) and the
 rclpy helpers the logs need (message classes from type names, QoS <-> rosbag2 dicts, decoding
 recorded messages into real rclpy objects).
 
@@ -27,7 +27,6 @@ SIGINT/SIGTERM into ``ExternalShutdownException``, ``run_node`` then calls ``nod
 
 from __future__ import annotations
 
-import argparse
 import functools
 import importlib
 import sys
@@ -35,7 +34,6 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
-import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.publisher import Publisher
@@ -54,7 +52,6 @@ from hexapod_sim.mcap_log import (
     LogMessage,
     LogWriter,
     cdr_stamp_ns,
-    default_log_path,
     qos_profile,
     starts_with_stamp,
 )
@@ -465,57 +462,3 @@ class TopicRecorder:
         finally:
             self._subscriptions.clear()
             self.writer.finish()
-
-
-# --- a standalone recorder node -----------------------------------------------------------------
-
-
-class RecorderNode(Node):
-    """``python -m hexapod_sim.nodes.recording [out.mcap] --namespace hexapod``: records the graph
-    (like ``ros2 bag record`` for the namespace plus ``/clock`` and ``/diagnostics``)."""
-
-    def __init__(self, path, namespace: str | None, extra_topics: Sequence[str], compression: str):
-        super().__init__('recorder')
-        self.writer = LogWriter(
-            path,
-            compression=compression,
-            custom_data={
-                'hexapod.log_time': 'receive time on the recorder node ROS clock',
-                'hexapod.publish_time': 'header stamp when the type has one, else log time',
-            },
-        )
-        self.recorder = TopicRecorder(self, self.writer, namespace, extra_topics)
-        self.get_logger().info(f'recording to {self.writer.path}')
-
-    def close(self) -> None:
-        self.recorder.close()
-        self.get_logger().info(f'wrote {self.writer.message_count} messages to {self.writer.path}')
-
-
-def main(args: Sequence[str] | None = None) -> int:
-    argv = list(sys.argv if args is None else args)
-    ros_args = rclpy.utilities.remove_ros_args(argv)[1:]
-    parser = argparse.ArgumentParser(prog='recorder', description=RecorderNode.__doc__)
-    parser.add_argument('output', nargs='?', help='file to write (default runs/<UTC stamp>.mcap)')
-    parser.add_argument('--namespace', default='hexapod', help="'' records every topic")
-    parser.add_argument('--topics', nargs='*', default=list(DEFAULT_EXTRA_TOPICS))
-    parser.add_argument('--compression', choices=('zstd', 'lz4', 'none'), default='zstd')
-    parser.add_argument('--executor', choices=('events', 'single'), default='events')
-    opts = parser.parse_args(ros_args)
-    from hexapod_kinematics.nodes.common import run_node
-
-    path = opts.output or default_log_path()
-    return run_node(
-        lambda: RecorderNode(path, opts.namespace or None, opts.topics, opts.compression),
-        [argv[0], '--executor', opts.executor, *_ros_part(argv)],
-    )
-
-
-def _ros_part(argv: Sequence[str]) -> list[str]:
-    if '--ros-args' not in argv:
-        return []
-    return list(argv[argv.index('--ros-args') :])
-
-
-if __name__ == '__main__':
-    sys.exit(main())

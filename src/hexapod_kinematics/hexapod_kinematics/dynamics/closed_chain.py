@@ -1,4 +1,5 @@
-"""Closed-chain rigid-body model of a 6-UPS platform in Pinocchio 4 (the plant's physics).
+"""Closed-chain rigid-body model of a 6-UPS platform in Pinocchio 4: the model the controller
+computes with and the plant integrates.
 
 The tree: the platform is a free-flyer body (platform + optional payload, COM offset from C);
 each leg i is RX-RY-PZ from its base point A_i (the U joint as two revolutes, then the actuated
@@ -18,8 +19,8 @@ Conventions (DESIGN.md): pose (p, R), R maps platform to base coordinates, p = p
 platform origin C; twist W = [V_C, Ω] (6,) in the base frame, V_C the velocity of C; Ẇ = [a_C, α]
 its time derivative. Pinocchio's free-flyer velocity is the body twist in the platform frame,
 v_ff = [Rᵀ V_C, Rᵀ Ω], and its acceleration is d/dt v_ff: a *spatial* acceleration whose linear
-part is Rᵀ a_C − ω × v, not Rᵀ a_C (converted in ``_kernels.kinematics`` and
-``_kernels.twist_rate``; tested against finite differences).
+part is Rᵀ a_C − ω × v, not Rᵀ a_C (converted in ``kernels.kinematics`` and
+``kernels.twist_rate``; tested against finite differences).
 
 The six platform DOF are the independent coordinates. The leg joints are always reconstructed
 from (p, R, W, Ẇ) by closed-form inverse kinematics (``configuration``, ``velocity``,
@@ -35,8 +36,8 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+from hexapod_kinematics.dynamics import kernels as kern
 from hexapod_kinematics.geometry import N_LEGS, LegInertia, RigidBodyInertia, RobotPreset
-from hexapod_sim import _kernels as kern
 
 NQ = 7 + 3 * N_LEGS
 NV = 6 + 3 * N_LEGS

@@ -11,18 +11,16 @@ from collections.abc import Iterable, Mapping
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Pose, PoseStamped, Transform, Twist, TwistStamped
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Pose, PoseStamped, Transform, Twist
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import (
-    JointTrajectory,
-    JointTrajectoryPoint,
     MultiDOFJointTrajectory,
     MultiDOFJointTrajectoryPoint,
 )
 
-from hexapod_kinematics import cdr
 from hexapod_kinematics.geometry import LEG_NAMES, N_LEGS
+from hexapod_kinematics.ros import cdr
 from hexapod_kinematics.rotations import (
     QUATERNION_UNIT_TOLERANCE,
     check_quaternion,
@@ -142,15 +140,6 @@ def twist_to_msg(twist: np.ndarray, out: Twist | None = None) -> Twist:
     return out
 
 
-def twist_stamped(twist, stamp_ns: int, frame_id: str = BASE_FRAME, out=None) -> TwistStamped:
-    """geometry_msgs/TwistStamped (twist of C, base frame) at ``stamp_ns``."""
-    out = out if out is not None else TwistStamped()
-    ns_to_stamp(stamp_ns, out.header.stamp)
-    out.header.frame_id = frame_id
-    twist_to_msg(twist, out.twist)
-    return out
-
-
 # --- the platform reference (one-point MultiDOFJointTrajectory) -------------------------------
 
 
@@ -264,40 +253,6 @@ def joint_state(
     return out
 
 
-def legs_reference_to_msg(
-    stamp_ns: int, lengths, rates, accelerations, out: JointTrajectory | None = None
-) -> JointTrajectory:
-    """One-point trajectory_msgs/JointTrajectory of leg lengths, rates, accelerations (SI)."""
-    if out is None:
-        out = JointTrajectory()
-        out.joint_names = list(LEG_NAMES)
-        out.points = [JointTrajectoryPoint()]
-    ns_to_stamp(stamp_ns, out.header.stamp)
-    pt = out.points[0]
-    pt.positions = [float(x) for x in lengths]
-    pt.velocities = [float(x) for x in rates]
-    pt.accelerations = [float(x) for x in accelerations]
-    return out
-
-
-def legs_reference_from_msg(msg: JointTrajectory):
-    """(stamp_ns, lengths, rates, accelerations) of a one-point legs reference, legs in order."""
-    order = leg_order(msg.joint_names)
-    if order is None:
-        raise MessageError(
-            f'joint names must be exactly {list(LEG_NAMES)}, got {list(msg.joint_names)}'
-        )
-    if len(msg.points) != 1:
-        raise MessageError(f'legs reference must have exactly one point, got {len(msg.points)}')
-    pt = msg.points[0]
-    return (
-        stamp_to_ns(msg.header.stamp),
-        leg_field(pt.positions, order, 'positions', required=True),
-        leg_field(pt.velocities, order, 'velocities', required=True),
-        leg_field(pt.accelerations, order, 'accelerations', required=True),
-    )
-
-
 # --- diagnostics ---------------------------------------------------------------------------------
 
 LEVELS = {
@@ -337,6 +292,14 @@ def diagnostic_status(
     out.message = message
     out.hardware_id = hardware_id
     out.values = [KeyValue(key=str(k), value=_format(v)) for k, v in (values or {}).items()]
+    return out
+
+
+def diagnostic_array(stamp_ns: int, statuses) -> DiagnosticArray:
+    """diagnostic_msgs/DiagnosticArray of ``statuses`` at ``stamp_ns``."""
+    out = DiagnosticArray()
+    ns_to_stamp(stamp_ns, out.header.stamp)
+    out.status = list(statuses)
     return out
 
 

@@ -6,16 +6,16 @@ import pinocchio as pin
 import pytest
 from numpy.testing import assert_allclose
 
-from hexapod_kinematics.geometry import LegInertia, RigidBodyInertia, load_preset
-from hexapod_kinematics.jacobian import inverse_jacobian
-from hexapod_kinematics.rotations import exp_so3, matrix_to_euler_zxz
-from hexapod_sim.merlet_dynamics import (
+from hexapod_kinematics.dynamics.closed_chain import ClosedChainModel
+from hexapod_kinematics.dynamics.merlet import (
     MerletInputError,
     MerletModel,
     combine_rigid_bodies,
     leg_transverse_inertias,
 )
-from hexapod_sim.model import ClosedChainModel
+from hexapod_kinematics.geometry import LegInertia, RigidBodyInertia, load_preset
+from hexapod_kinematics.jacobian import inverse_jacobian
+from hexapod_kinematics.rotations import exp_so3, matrix_to_euler_zxz
 
 ZERO_BODY = RigidBodyInertia(0.0, np.zeros(3), np.zeros((3, 3)))
 HOME = np.array([0.0, 0.0, 0.533])  # m, seed L2716 / L5488

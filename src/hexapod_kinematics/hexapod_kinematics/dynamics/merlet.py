@@ -41,10 +41,10 @@ from hexapod_kinematics.geometry import (
     RigidBodyInertia,
     RobotPreset,
 )
+from hexapod_kinematics.primitives import ERR_POSE_NONFINITE as KERNEL_POSE_NONFINITE
+from hexapod_kinematics.primitives import OK as KERNEL_OK
+from hexapod_kinematics.primitives import check_rotation, solve6
 from hexapod_kinematics.rotations import exp_so3
-from hexapod_sim._kernels import ERR_POSE_NONFINITE as KERNEL_POSE_NONFINITE
-from hexapod_sim._kernels import OK as KERNEL_OK
-from hexapod_sim._kernels import check_rotation, solve6
 
 OK = 0
 ERR_POSE_NONFINITE = 1
@@ -78,7 +78,7 @@ _MESSAGES = {
 
 @njit(cache=True)
 def _solve6(A, b, x):
-    """x = A⁻¹ b (``_kernels.solve6``, this module's status codes)."""
+    """x = A⁻¹ b (``primitives.solve6``, this module's status codes)."""
     return OK if solve6(A, b, x) == KERNEL_OK else ERR_SINGULAR
 
 

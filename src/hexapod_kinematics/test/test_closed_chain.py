@@ -5,11 +5,15 @@ import pinocchio as pin
 import pytest
 from numpy.testing import assert_allclose
 
+from hexapod_kinematics.dynamics.closed_chain import (
+    ClosedChainModel,
+    ModelInputError,
+    SingularConfigurationError,
+)
 from hexapod_kinematics.geometry import LegInertia, RigidBodyInertia, load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.jacobian import inverse_jacobian, leg_accelerations
 from hexapod_kinematics.rotations import exp_so3
-from hexapod_sim.model import ClosedChainModel, ModelInputError, SingularConfigurationError
 
 PRESETS = ('inria_left_hand', 'pi_h811')
 

@@ -1,5 +1,5 @@
-"""Message <-> numpy conversion for the simulation nodes (the shared types are in
-hexapod_kinematics.conversions)."""
+"""visualization_msgs/MarkerArray of the machine for Foxglove/RViz (the plant's
+``visualization/markers``)."""
 
 from __future__ import annotations
 
@@ -7,48 +7,10 @@ import struct
 
 import numpy as np
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
-from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from hexapod_kinematics.conversions import (
-    BASE_FRAME,
-    MessageError,
-    leg_field,
-    leg_order,
-    ns_to_stamp,
-    stamp_to_ns,
-)
-from hexapod_kinematics.geometry import LEG_NAMES
-
-
-def effort_command_from_msg(msg: JointState) -> tuple[int, np.ndarray]:
-    """(stamp_ns, efforts (6,) N in leg_1..leg_6 order) of a ``legs/effort_command``.
-
-    Names must be exactly the six legs (any order), efforts 6 finite numbers; position and
-    velocity are ignored. Raises ``MessageError``.
-    """
-    order = leg_order(msg.name)
-    if order is None:
-        raise MessageError(f'joint names must be exactly {list(LEG_NAMES)}, got {list(msg.name)}')
-    return stamp_to_ns(msg.header.stamp), leg_field(msg.effort, order, 'effort', required=True)
-
-
-def clock(t_ns: int, out: Clock | None = None) -> Clock:
-    """rosgraph_msgs/Clock at ``t_ns``."""
-    out = out if out is not None else Clock()
-    ns_to_stamp(t_ns, out.clock)
-    return out
-
-
-def diagnostic_array(t_ns: int, statuses) -> DiagnosticArray:
-    """diagnostic_msgs/DiagnosticArray of ``statuses`` at ``t_ns``."""
-    out = DiagnosticArray()
-    ns_to_stamp(t_ns, out.header.stamp)
-    out.status = list(statuses)
-    return out
+from hexapod_kinematics.ros.conversions import BASE_FRAME, ns_to_stamp
 
 
 def _point(v) -> Point:

@@ -1,12 +1,12 @@
-"""Compiled (numba) kernels of the closed-chain model and the plant integrators.
+"""Compiled (numba) kernels of the closed-chain model (``closed_chain.ClosedChainModel``).
 
 Small-array numpy calls cost 1-20 µs each on this machine (``np.cross`` of two 3-vectors: 20 µs),
-so the per-tick arithmetic around the Pinocchio calls is written as scalar loops compiled once
-(``cache=True``: the first import compiles, later processes load the cache). Inside kernels every
-3x3/6x6 product and solve is written by hand (numba's ``@`` needs scipy's BLAS; DESIGN.md).
+so the per-call arithmetic around the Pinocchio calls is written as scalar loops compiled once
+(``cache=True``: the first import compiles, later processes load the cache). The primitives
+(rotation check, quaternion of a matrix, 6x6 solve) come from ``hexapod_kinematics.primitives``.
 
 Kernels return an integer status (``OK`` or an ``ERR_*`` code) instead of raising, and write into
-caller-owned arrays; ``model.py`` turns codes into exceptions. Conventions as in ``model.py``.
+caller-owned arrays; ``closed_chain.py`` turns codes into exceptions. Conventions as there.
 
 Packed per-leg arrays (one row per leg):
 ``geo`` (6, 15): A_i (0:3, base frame), b_i (3:6, platform frame), R0_i row-major (6:15).
@@ -20,15 +20,36 @@ import math
 import numpy as np
 from numba import njit
 
-OK = 0
-ERR_POSE_NONFINITE = 1
-ERR_NOT_ROTATION = 2
-ERR_REFLECTION = 3
+from hexapod_kinematics.primitives import (
+    ERR_NOT_ROTATION,
+    ERR_POSE_NONFINITE,
+    ERR_REFLECTION,
+    ERR_SINGULAR,
+    OK,
+    check_rotation,
+    quaternion_from_matrix,
+    solve6,
+)
+
+__all__ = [
+    'ERR_ACCEL_NONFINITE',
+    'ERR_FORCE_NONFINITE',
+    'ERR_GIMBAL_LOCK',
+    'ERR_LEG_LENGTH',
+    'ERR_NOT_ROTATION',
+    'ERR_POSE_NONFINITE',
+    'ERR_REFLECTION',
+    'ERR_RESULT_NONFINITE',
+    'ERR_SINGULAR',
+    'ERR_TWIST_NONFINITE',
+    'ERR_WRENCH_NONFINITE',
+    'OK',
+]
+
 ERR_LEG_LENGTH = 4
 ERR_GIMBAL_LOCK = 5
 ERR_TWIST_NONFINITE = 6
 ERR_ACCEL_NONFINITE = 7
-ERR_SINGULAR = 8
 ERR_RESULT_NONFINITE = 9
 ERR_FORCE_NONFINITE = 10
 ERR_WRENCH_NONFINITE = 11
@@ -41,148 +62,6 @@ GIMBAL_LOCK_COS = 1e-6
 """cos of the RY angle below which a U joint is declared at gimbal lock."""
 MIN_LEG_LENGTH = 1e-9
 """m: a leg shorter than this has no direction."""
-PIVOT_TOLERANCE = 1e-12
-"""Relative pivot below which a 6x6 solve is declared singular."""
-
-
-@njit(cache=True)
-def solve6(A, b, x):
-    """Solve A x = b, A (6, 6) and b (6,) not modified, by Gaussian elimination with partial
-    pivoting. Returns OK or ERR_SINGULAR."""
-    M = np.empty((6, 7))
-    scale = 0.0
-    for r in range(6):
-        for c in range(6):
-            M[r, c] = A[r, c]
-            scale = max(scale, abs(A[r, c]))
-        M[r, 6] = b[r]
-    if not scale > 0.0:
-        return ERR_SINGULAR
-    for k in range(6):
-        piv = k
-        best = abs(M[k, k])
-        for r in range(k + 1, 6):
-            if abs(M[r, k]) > best:
-                best = abs(M[r, k])
-                piv = r
-        if not best > PIVOT_TOLERANCE * scale:
-            return ERR_SINGULAR
-        if piv != k:
-            for c in range(k, 7):
-                tmp = M[k, c]
-                M[k, c] = M[piv, c]
-                M[piv, c] = tmp
-        inv = 1.0 / M[k, k]
-        for r in range(k + 1, 6):
-            f = M[r, k] * inv
-            if f != 0.0:
-                for c in range(k, 7):
-                    M[r, c] -= f * M[k, c]
-    for k in range(5, -1, -1):
-        s = M[k, 6]
-        for c in range(k + 1, 6):
-            s -= M[k, c] * x[c]
-        x[k] = s / M[k, k]
-    return OK
-
-
-@njit(cache=True)
-def quaternion_from_matrix(R, out, offset):
-    """Unit quaternion (x, y, z, w), w >= 0, of R into out[offset:offset + 4] (Shepperd)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        x = (R[2, 1] - R[1, 2]) / s
-        y = (R[0, 2] - R[2, 0]) / s
-        z = (R[1, 0] - R[0, 1]) / s
-        w = 0.25 * s
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        x = 0.25 * s
-        y = (R[0, 1] + R[1, 0]) / s
-        z = (R[0, 2] + R[2, 0]) / s
-        w = (R[2, 1] - R[1, 2]) / s
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        x = (R[0, 1] + R[1, 0]) / s
-        y = 0.25 * s
-        z = (R[1, 2] + R[2, 1]) / s
-        w = (R[0, 2] - R[2, 0]) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        x = (R[0, 2] + R[2, 0]) / s
-        y = (R[1, 2] + R[2, 1]) / s
-        z = 0.25 * s
-        w = (R[1, 0] - R[0, 1]) / s
-    if w < 0.0:
-        x, y, z, w = -x, -y, -z, -w
-    nrm = math.sqrt(x * x + y * y + z * z + w * w)
-    out[offset] = x / nrm
-    out[offset + 1] = y / nrm
-    out[offset + 2] = z / nrm
-    out[offset + 3] = w / nrm
-
-
-@njit(cache=True)
-def exp_left(xi, R, out):
-    """out = exp(hat(xi)) R (3, 3): rotate R by the base-frame rotation vector xi (Rodrigues).
-
-    ``out`` may be ``R``.
-    """
-    t2 = xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2]
-    if t2 < 1e-16:
-        s = 1.0 - t2 / 6.0
-        c = 0.5 - t2 / 24.0
-    else:
-        t = math.sqrt(t2)
-        s = math.sin(t) / t
-        c = (1.0 - math.cos(t)) / t2
-    x, y, z = xi[0], xi[1], xi[2]
-    # E = I + s K + c K², K = hat(xi)
-    E = np.empty((3, 3))
-    E[0, 0] = 1.0 - c * (y * y + z * z)
-    E[1, 1] = 1.0 - c * (x * x + z * z)
-    E[2, 2] = 1.0 - c * (x * x + y * y)
-    E[0, 1] = -s * z + c * x * y
-    E[1, 0] = s * z + c * x * y
-    E[0, 2] = s * y + c * x * z
-    E[2, 0] = -s * y + c * x * z
-    E[1, 2] = -s * x + c * y * z
-    E[2, 1] = s * x + c * y * z
-    tmp = np.empty((3, 3))
-    for r in range(3):
-        for k in range(3):
-            tmp[r, k] = E[r, 0] * R[0, k] + E[r, 1] * R[1, k] + E[r, 2] * R[2, k]
-    for r in range(3):
-        for k in range(3):
-            out[r, k] = tmp[r, k]
-
-
-@njit(cache=True)
-def check_rotation(p, R, tol):
-    s = p[0] + p[1] + p[2]
-    for r in range(3):
-        for c in range(3):
-            s += R[r, c]
-    if not math.isfinite(s):
-        return ERR_POSE_NONFINITE
-    err = 0.0
-    for r in range(3):
-        for c in range(3):
-            d = R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c]
-            if r == c:
-                d -= 1.0
-            err = max(err, abs(d))
-    if not err < tol:
-        return ERR_NOT_ROTATION
-    det = (
-        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
-    )
-    if det < 0.0:
-        return ERR_REFLECTION
-    return OK
 
 
 @njit(cache=True)
@@ -469,197 +348,3 @@ def reduced_mass_matrix(M, G, MW):
             for k in range(n):
                 s += G[k, r] * MG[k, c]
             MW[r, c] = s
-
-
-@njit(cache=True)
-def _log_cosh(x):
-    """log cosh x without cancellation near 0 (log1p(2 sinh²(x/2))) or overflow for large x."""
-    ax = abs(x)
-    if ax < 1.0:
-        s = math.sinh(0.5 * ax)
-        return math.log1p(2.0 * s * s)
-    return ax + math.log1p(math.exp(-2.0 * ax)) - math.log(2.0)
-
-
-@njit(cache=True)
-def _friction_objective(W, W0, MW, jinv, dt, viscous, coulomb, v_reg):
-    """Φ(W) = ½ (W − W0)ᵀ M_W (W − W0) + dt Σ ψ_i(j_i·W), ψ = ½ b u² + F_c v_c log cosh(u/v_c)."""
-    phi = 0.0
-    for r in range(6):
-        s = 0.0
-        for c in range(6):
-            s += MW[r, c] * (W[c] - W0[c])
-        phi += 0.5 * (W[r] - W0[r]) * s
-    for i in range(6):
-        u = 0.0
-        for c in range(6):
-            u += jinv[i, c] * W[c]
-        phi += dt * (0.5 * viscous[i] * u * u + coulomb[i] * v_reg * _log_cosh(u / v_reg))
-    return phi
-
-
-@njit(cache=True)
-def friction_correction(dt, MW, jinv, W, viscous, coulomb, v_reg, W_out, f_out):
-    """Backward-Euler friction over dt at a fixed pose, solved exactly (damped Newton).
-
-    Leg friction f_fr(ρ̇) = −b ρ̇ − F_c tanh(ρ̇/v_c) (regularised Coulomb), ρ̇ = J⁻¹ W. The step
-    M_W (W⁺ − W) = dt J⁻ᵀ f_fr(J⁻¹ W⁺) is the minimiser of the strictly convex Φ above (a
-    proximal step), so it is stable for any dt and any v_c, and never adds kinetic energy
-    (|W⁺|_M ≤ |W|_M). Newton with Armijo backtracking from W; at most 100 iterations.
-    W_out (6,) = W⁺; f_out (6,) N = f_fr(J⁻¹ W⁺), the friction force over the step.
-    """
-    Wk = np.empty(6)
-    for c in range(6):
-        Wk[c] = W[c]
-    H = np.empty((6, 6))
-    grad = np.empty(6)
-    step = np.empty(6)
-    trial = np.empty(6)
-    phi = _friction_objective(Wk, W, MW, jinv, dt, viscous, coulomb, v_reg)
-    ke = 0.0
-    for r in range(6):
-        for c in range(6):
-            ke += 0.5 * W[r] * MW[r, c] * W[c]
-    tol = 1e-22 * (abs(phi) + ke) + 1e-300
-    for _ in range(100):
-        for r in range(6):
-            s = 0.0
-            for c in range(6):
-                s += MW[r, c] * (Wk[c] - W[c])
-                H[r, c] = MW[r, c]
-            grad[r] = s
-        for i in range(6):
-            u = 0.0
-            for c in range(6):
-                u += jinv[i, c] * Wk[c]
-            th = math.tanh(u / v_reg)
-            d1 = dt * (viscous[i] * u + coulomb[i] * th)  # dt ψ'
-            d2 = dt * (viscous[i] + coulomb[i] / v_reg * (1.0 - th * th))  # dt ψ''
-            for r in range(6):
-                grad[r] += d1 * jinv[i, r]
-                for c in range(6):
-                    H[r, c] += d2 * jinv[i, r] * jinv[i, c]
-        st = solve6(H, grad, step)
-        if st != OK:
-            return st
-        dec = 0.0  # Newton decrement² = gradᵀ H⁻¹ grad
-        big_step, big_w = 0.0, 0.0
-        for r in range(6):
-            dec += grad[r] * step[r]
-            big_step = max(big_step, abs(step[r]))
-            big_w = max(big_w, abs(Wk[r]), abs(W[r]))
-        if dec <= tol or big_step <= 1e-13 * big_w:
-            break
-        t = 1.0
-        accepted = False
-        for _ls in range(40):
-            for c in range(6):
-                trial[c] = Wk[c] - t * step[c]
-            phi_t = _friction_objective(trial, W, MW, jinv, dt, viscous, coulomb, v_reg)
-            if phi_t <= phi - 0.25 * t * dec:
-                accepted = True
-                break
-            t *= 0.5
-        if not accepted:
-            break  # at the rounding floor
-        for c in range(6):
-            Wk[c] = trial[c]
-        phi = phi_t
-    for c in range(6):
-        W_out[c] = Wk[c]
-    for i in range(6):
-        u = 0.0
-        for c in range(6):
-            u += jinv[i, c] * Wk[c]
-        f_out[i] = -viscous[i] * u - coulomb[i] * math.tanh(u / v_reg)
-    return OK
-
-
-@njit(cache=True)
-def pose_update(dt, p, R, W, p_out, R_out):
-    """p_out = p + dt V, R_out = exp(dt Ω) R (exact exponential map, base-frame Ω)."""
-    for r in range(3):
-        p_out[r] = p[r] + dt * W[r]
-    xi = np.empty(3)
-    for r in range(3):
-        xi[r] = dt * W[3 + r]
-    exp_left(xi, R, R_out)
-
-
-@njit(cache=True)
-def dexp_inv(xi, om, out):
-    """out = dexp⁻¹_ξ(Ω) = Ω − ½ ξ × Ω + (1/12) ξ × (ξ × Ω) (RKMK, exact to O(|ξ|³))."""
-    c0 = xi[1] * om[2] - xi[2] * om[1]
-    c1 = xi[2] * om[0] - xi[0] * om[2]
-    c2 = xi[0] * om[1] - xi[1] * om[0]
-    d0 = xi[1] * c2 - xi[2] * c1
-    d1 = xi[2] * c0 - xi[0] * c2
-    d2 = xi[0] * c1 - xi[1] * c0
-    out[0] = om[0] - 0.5 * c0 + d0 / 12.0
-    out[1] = om[1] - 0.5 * c1 + d1 / 12.0
-    out[2] = om[2] - 0.5 * c2 + d2 / 12.0
-
-
-@njit(cache=True)
-def rk_stage_state(h, p, R, W, K, s, ps, Rs, Ws, xis):
-    """RKMK stage s state from stage s−1 slopes K[s−1] (12,) = [ṗ, ξ̇, Ẇ]: ξ_s = h K^ξ,
-    R_s = exp(ξ_s) R, p_s = p + h K^p, W_s = W + h K^W (h = 0 for the first stage)."""
-    for r in range(3):
-        if s == 0:
-            xis[r] = 0.0
-            ps[r] = p[r]
-        else:
-            xis[r] = h * K[s - 1, 3 + r]
-            ps[r] = p[r] + h * K[s - 1, r]
-    for c in range(6):
-        Ws[c] = W[c] if s == 0 else W[c] + h * K[s - 1, 6 + c]
-    exp_left(xis, R, Rs)
-
-
-@njit(cache=True)
-def rk_stage_slopes(xis, Ws, Wds, K, s):
-    """K[s] = [V_s, dexp⁻¹_{ξ_s}(Ω_s), Ẇ_s]."""
-    om = np.empty(3)
-    out = np.empty(3)
-    for r in range(3):
-        K[s, r] = Ws[r]
-        om[r] = Ws[3 + r]
-    dexp_inv(xis, om, out)
-    for r in range(3):
-        K[s, 3 + r] = out[r]
-    for c in range(6):
-        K[s, 6 + c] = Wds[c]
-
-
-@njit(cache=True)
-def rk4_finish(dt, p, R, W, K, p_out, R_out, W_out):
-    """Combine the four RKMK4 slopes: y + dt/6 (K0 + 2 K1 + 2 K2 + K3) on (p, ξ, W)."""
-    xi = np.empty(3)
-    for r in range(3):
-        p_out[r] = p[r] + dt / 6.0 * (K[0, r] + 2.0 * K[1, r] + 2.0 * K[2, r] + K[3, r])
-        xi[r] = dt / 6.0 * (K[0, 3 + r] + 2.0 * K[1, 3 + r] + 2.0 * K[2, 3 + r] + K[3, 3 + r])
-    for c in range(6):
-        W_out[c] = W[c] + dt / 6.0 * (
-            K[0, 6 + c] + 2.0 * K[1, 6 + c] + 2.0 * K[2, 6 + c] + K[3, 6 + c]
-        )
-    exp_left(xi, R, R_out)
-
-
-@njit(cache=True)
-def saturate(cmd, force_max, out):
-    """out = clip(cmd, −force_max, force_max) (6,); ERR_FORCE_NONFINITE on NaN/Inf input."""
-    s = 0.0
-    for i in range(6):
-        s += cmd[i]
-    if not math.isfinite(s):
-        return ERR_FORCE_NONFINITE
-    for i in range(6):
-        out[i] = min(force_max[i], max(-force_max[i], cmd[i]))
-    return OK
-
-
-@njit(cache=True)
-def velocity_update(dt, W, Wd, out):
-    """out = W + dt Ẇ (6,)."""
-    for c in range(6):
-        out[c] = W[c] + dt * Wd[c]

@@ -1,0 +1,1 @@
+"""ROS plumbing of the control package: message conversions for trajectory commands."""

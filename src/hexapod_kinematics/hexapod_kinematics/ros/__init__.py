@@ -1,0 +1,5 @@
+"""The ROS plumbing every hexapod node shares (like nav2_util): QoS profiles (``qos``), parameter
+declaration (``params``), executors and ``main()`` (``executor``), throttled logging (``log``), the
+loop's CDR codec (``cdr``), message <-> numpy conversion (``conversions``) and private ROS domains
+for tests and tools (``domain``). The math of the packages never imports from here except
+``cdr``, which is plain bytes (no ROS import)."""

@@ -1,0 +1,142 @@
+"""Parameter declaration for every hexapod node: descriptors with units and ranges, the robot
+preset and the DESIGN.md geometry contract, the graph's tick period."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.node import Node
+
+from hexapod_kinematics.geometry import (
+    HexapodGeometry,
+    RobotPreset,
+    check_home_inside_limits,
+    load_preset,
+)
+
+DEFAULT_PRESET = 'inria_left_hand'
+
+
+class ConfigError(ValueError):
+    """A node parameter is invalid; the message names it."""
+
+
+def describe(
+    description: str,
+    low: float | None = None,
+    high: float | None = None,
+    integer: bool = False,
+    read_only: bool = True,
+    dynamic: bool = False,
+) -> ParameterDescriptor:
+    """ParameterDescriptor with a description (with its unit) and an optional range."""
+    d = ParameterDescriptor(description=description, read_only=read_only, dynamic_typing=dynamic)
+    if low is not None and high is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+        else:
+            d.floating_point_range = [
+                FloatingPointRange(from_value=float(low), to_value=float(high))
+            ]
+    return d
+
+
+def declare(node: Node, name: str, default, description: str, low=None, high=None):
+    """Declare one parameter and return its value (checked against the range when given).
+
+    A float parameter also takes an integer in a params file (``timing.rate: 500``), and a float
+    list takes integers; anything else of the wrong type is a ``ConfigError`` naming it.
+    """
+    integer = isinstance(default, int) and not isinstance(default, bool)
+    numeric = isinstance(default, float) or (
+        isinstance(default, list) and default and all(isinstance(x, float) for x in default)
+    )
+    try:
+        value = node.declare_parameter(
+            name,
+            default,
+            describe(
+                description,
+                None if numeric else low,
+                None if numeric else high,
+                integer,
+                dynamic=numeric,
+            ),
+        ).value
+    except Exception as exc:  # rclpy's parameter exceptions are not ValueErrors
+        raise ConfigError(f'parameter {name}: {exc}') from None
+    if numeric:
+        try:
+            value = [float(x) for x in value] if isinstance(default, list) else float(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f'parameter {name}: expected a number, got {value!r}') from None
+    if low is not None and high is not None and not (low <= value <= high):
+        raise ConfigError(f'parameter {name} = {value} outside [{low}, {high}]')
+    return value
+
+
+def declare_tick_period_ns(node: Node) -> int:
+    """Declare ``timing.rate`` (the plant's tick rate, Hz; the graph shares one) and return the
+    tick period in integer nanoseconds (tick k is at k · period)."""
+    rate = declare(node, 'timing.rate', 1000.0, 'plant tick rate, Hz', 1.0, 100000.0)
+    return round(1e9 / rate)
+
+
+def declare_robot(node: Node) -> RobotPreset:
+    """Declare ``robot.preset`` and the DESIGN.md geometry parameters; return the validated preset.
+
+    The preset gives the defaults; ``geometry.base_points``, ``geometry.platform_points``
+    (18 floats, m) and ``limits.leg_length_min/max`` (6 floats, m) in a params file override
+    them. Clients read these four over the standard parameter services to compute the kinematics.
+    """
+    name = declare(
+        node,
+        'robot.preset',
+        DEFAULT_PRESET,
+        'robot preset: a name in config/robots/ or a path to a preset YAML file',
+    )
+    preset = load_preset(name)
+    g = preset.geometry
+    base = declare(
+        node,
+        'geometry.base_points',
+        g.base_points.ravel().tolist(),
+        '18 floats: (x, y, z) of A_1..A_6, the base joint centres, in metres, base frame',
+    )
+    platform = declare(
+        node,
+        'geometry.platform_points',
+        g.platform_points.ravel().tolist(),
+        '18 floats: (x, y, z) of B_1..B_6, the platform joint centres, in metres, platform frame',
+    )
+    lo = declare(
+        node,
+        'limits.leg_length_min',
+        g.leg_length_min.tolist(),
+        '6 floats: minimum length |A_i B_i| of each leg, metres',
+    )
+    hi = declare(
+        node,
+        'limits.leg_length_max',
+        g.leg_length_max.tolist(),
+        '6 floats: maximum length |A_i B_i| of each leg, metres',
+    )
+    home = declare(
+        node,
+        'geometry.home_position',
+        g.home_position.tolist(),
+        '3 floats: position of the platform origin C at the home pose, metres',
+    )
+    geometry = HexapodGeometry(
+        base_points=base,
+        platform_points=platform,
+        leg_length_min=lo,
+        leg_length_max=hi,
+        home_position=home,
+        home_rotation=g.home_rotation,
+        shared_base_points=g.shared_base_points,
+        shared_platform_points=g.shared_platform_points,
+    )
+    check_home_inside_limits(geometry)
+    return dataclasses.replace(preset, geometry=geometry)

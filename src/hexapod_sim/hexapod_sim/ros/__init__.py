@@ -1,0 +1,1 @@
+"""ROS plumbing of the simulation: the MCAP topic recorder and the machine's markers."""
