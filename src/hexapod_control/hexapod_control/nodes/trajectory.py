@@ -40,6 +40,7 @@ from hexapod_kinematics.ros.params import (
     declare_tick_period_ns,
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.tick_answers import TickAnswers
 
 
 class TrajectoryNode(Node):
@@ -131,7 +132,7 @@ class TrajectoryNode(Node):
         self.next_tick = None  # index of the next tick whose reference is not yet published
         self.last_command_stamp = 0
         self.writer = cv.PoseWriter()
-        self.sent: dict[int, bytes] = {}  # the last ticks' references, for repeated clocks
+        self.answers = TickAnswers(depth=3)  # the last ticks' references, by tick index
         self.last_clock_tick = -1
         self.status = DiagnosticStatus()
         self.pub = self.create_publisher(
@@ -155,8 +156,9 @@ class TrajectoryNode(Node):
             self.next_tick = now_tick
         elif now_tick <= self.last_clock_tick:  # a repeated tick (the plant's start handshake)
             for k in (now_tick, now_tick + 1):
-                if k in self.sent:
-                    self.pub.publish(self.sent[k])
+                again = self.answers.recall(k)
+                if again is not None:
+                    self.pub.publish(again)
         self.last_clock_tick = max(self.last_clock_tick, now_tick)
         while self.next_tick <= now_tick + 1:
             self._publish_tick(self.next_tick)
@@ -175,8 +177,7 @@ class TrajectoryNode(Node):
         s = self.generator.update(t)
         data = self.writer.reference_bytes(t_ns, s.position, s.rotation, s.twist, s.acceleration)
         self.pub.publish(data)
-        self.sent[k] = data
-        self.sent.pop(k - 3, None)
+        self.answers.remember(k, data)
 
     def _command_time(self, stamp_ns: int) -> float | None:
         """Commands start at the first tick not yet published (or later, if stamped later)."""

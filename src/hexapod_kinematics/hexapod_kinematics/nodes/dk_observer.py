@@ -18,7 +18,13 @@ from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from hexapod_kinematics.direct_kinematics import CONVERGED, REASONS, DirectKinematics
+from hexapod_kinematics.direct_kinematics import (
+    BACKENDS,
+    CONVERGED,
+    METHODS,
+    REASONS,
+    DirectKinematics,
+)
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
@@ -50,12 +56,14 @@ class DirectKinematicsObserver(Node):
                 'observer.method',
                 'quasi_newton',
                 "'quasi_newton' (Jacobian kept between refreshes) or 'newton'",
+                choices=METHODS,
             ),
             backend=declare(
                 self,
                 'observer.backend',
                 'compiled',
                 "'compiled' (numba kernel) or 'numpy' (the reference implementation)",
+                choices=BACKENDS,
             ),
             certify=declare(
                 self, 'observer.certify', True, 'compute the Kantorovich radius of every estimate'

@@ -30,6 +30,7 @@ from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import declare, declare_robot, declare_tick_period_ns
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LATCHED_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.tick_answers import TickAnswers
 
 
 class GuardNode(Node):
@@ -62,7 +63,7 @@ class GuardNode(Node):
         self.last_state_ns = -(1 << 62)
         self.last_signature = None
         self.writer = cv.PoseWriter()
-        self.sent: dict[int, bytes] = {}  # the last answers, for a repeated tick
+        self.answers = TickAnswers()  # a repeated tick gets the same answer again
         self.passed = 0
         self.log = ThrottledLog(self)
         self.substituted = 0
@@ -103,8 +104,9 @@ class GuardNode(Node):
             stamp = self.last_reference_ns + self.period_ns
             nan = np.full(6, np.nan)
             sample = PathSample(nan[:3], np.full((3, 3), np.nan), nan, nan)
-        if stamp <= self.last_reference_ns and stamp in self.sent:
-            self.pub.publish(self.sent[stamp])  # a repeated tick: the same answer again
+        again = self.answers.recall(stamp)
+        if again is not None:  # a repeated tick: the same answer again
+            self.pub.publish(again)
             return
         self.last_reference_ns = max(self.last_reference_ns, stamp)
         measured = None
@@ -116,9 +118,7 @@ class GuardNode(Node):
                 stamp, safe.position, safe.rotation, safe.twist, safe.acceleration
             )
             self.pub.publish(data)
-            self.sent[stamp] = data
-            if len(self.sent) > 4:
-                del self.sent[min(self.sent)]
+            self.answers.remember(stamp, data)
             self.reference_pose = (safe.position, safe.rotation)
             if state.mode == 'passing':
                 self.passed += 1

@@ -4,6 +4,7 @@ preset and the DESIGN.md geometry contract, the graph's tick period."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
@@ -16,6 +17,7 @@ from hexapod_kinematics.geometry import (
 )
 
 DEFAULT_PRESET = 'inria_left_hand'
+TIMING_MODES = ('lockstep', 'realtime')
 
 
 class ConfigError(ValueError):
@@ -29,8 +31,11 @@ def describe(
     integer: bool = False,
     read_only: bool = True,
     dynamic: bool = False,
+    choices: Sequence[str] = (),
 ) -> ParameterDescriptor:
-    """ParameterDescriptor with a description (with its unit) and an optional range."""
+    """ParameterDescriptor as ``ros2 param describe`` shows it: the description (with its unit),
+    the range of a bounded number, the allowed values of an enumerated string (in
+    ``additional_constraints``), and whether it is read-only."""
     d = ParameterDescriptor(description=description, read_only=read_only, dynamic_typing=dynamic)
     if low is not None and high is not None:
         if integer:
@@ -39,31 +44,37 @@ def describe(
             d.floating_point_range = [
                 FloatingPointRange(from_value=float(low), to_value=float(high))
             ]
+    if choices:
+        d.additional_constraints = 'one of: ' + ', '.join(choices)
     return d
 
 
-def declare(node: Node, name: str, default, description: str, low=None, high=None):
-    """Declare one parameter and return its value (checked against the range when given).
+def declare(
+    node: Node,
+    name: str,
+    default,
+    description: str,
+    low=None,
+    high=None,
+    *,
+    choices: Sequence[str] = (),
+    read_only: bool = True,
+):
+    """Declare one parameter and return its value, checked against its range or choices.
 
     A float parameter also takes an integer in a params file (``timing.rate: 500``), and a float
-    list takes integers; anything else of the wrong type is a ``ConfigError`` naming it.
+    list takes integers; anything else of the wrong type, a number outside ``[low, high]`` or a
+    string not in ``choices`` is a ``ConfigError`` naming the parameter.
     """
     integer = isinstance(default, int) and not isinstance(default, bool)
     numeric = isinstance(default, float) or (
         isinstance(default, list) and default and all(isinstance(x, float) for x in default)
     )
+    descriptor = describe(
+        description, low, high, integer, read_only, dynamic=numeric, choices=choices
+    )
     try:
-        value = node.declare_parameter(
-            name,
-            default,
-            describe(
-                description,
-                None if numeric else low,
-                None if numeric else high,
-                integer,
-                dynamic=numeric,
-            ),
-        ).value
+        value = node.declare_parameter(name, default, descriptor).value
     except Exception as exc:  # rclpy's parameter exceptions are not ValueErrors
         raise ConfigError(f'parameter {name}: {exc}') from None
     if numeric:
@@ -73,6 +84,8 @@ def declare(node: Node, name: str, default, description: str, low=None, high=Non
             raise ConfigError(f'parameter {name}: expected a number, got {value!r}') from None
     if low is not None and high is not None and not (low <= value <= high):
         raise ConfigError(f'parameter {name} = {value} outside [{low}, {high}]')
+    if choices and value not in choices:
+        raise ConfigError(f'parameter {name} must be one of {list(choices)}, got {value!r}')
     return value
 
 
@@ -81,6 +94,17 @@ def declare_tick_period_ns(node: Node) -> int:
     tick period in integer nanoseconds (tick k is at k · period)."""
     rate = declare(node, 'timing.rate', 1000.0, 'plant tick rate, Hz', 1.0, 100000.0)
     return round(1e9 / rate)
+
+
+def declare_timing_mode(node: Node) -> str:
+    """Declare ``timing.mode`` (the plant's timing, which the graph shares) and return it."""
+    return declare(
+        node,
+        'timing.mode',
+        'lockstep',
+        "the plant's timing: 'lockstep' (deterministic) or 'realtime' (wall clock)",
+        choices=TIMING_MODES,
+    )
 
 
 def declare_robot(node: Node) -> RobotPreset:

@@ -1,0 +1,108 @@
+"""Every parameter of every node carries what ``ros2 param describe`` shows a user: a description
+(with its unit), a range for every bounded number, the allowed values of an enumerated string, and
+``read_only`` unless a change at run time is supported. Enumerated strings are validated: a typo is
+a configuration error naming the parameter, never a silent fallback.
+
+The nodes are built in this process (real rclpy nodes on a private domain, nothing spun).
+"""
+
+from __future__ import annotations
+
+import pytest
+from rcl_interfaces.msg import ParameterType
+from rclpy.parameter import Parameter
+
+from hexapod_control.graph import GRAPH
+from hexapod_kinematics.ros.params import ConfigError
+
+RUNTIME_CHANGEABLE = {('controller', 'controller.mode')}
+"""The parameters a running node takes a new value of (everything else is read-only)."""
+FREE_STRINGS = {
+    'robot.preset',  # a preset name or a path
+    'trajectory.program',  # a path or a name in config/
+    'recording.path',
+    'recording.directory',
+    'plant.trace_path',
+    'plant.summary_path',
+}
+"""String parameters that are names or paths, not a choice among fixed values."""
+NUMERIC = (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE)
+
+
+def _build(spec, context, overrides=(), log=None):
+    """The node of ``spec`` with these parameter overrides (the plant records to ``log``)."""
+    if spec.name == 'plant':
+        recording = [Parameter('recording.path', value=str(log))] if log else []
+        enabled = Parameter('recording.enabled', value=log is not None)
+        overrides = [enabled, *recording, *overrides]
+    return spec.node_class()(context=context, parameter_overrides=list(overrides))
+
+
+@pytest.fixture
+def nodes(rclpy_context, tmp_path):
+    built = [_build(spec, rclpy_context, log=tmp_path / 'plant.mcap') for spec in GRAPH]
+    try:
+        yield built
+    finally:
+        for node in built:
+            if hasattr(node, 'close'):
+                node.close()
+            node.destroy_node()
+
+
+def _declared(node):
+    names = [n for n in node._parameters if n != 'use_sim_time']  # rclpy's own
+    return list(zip(names, node.describe_parameters(names), strict=True))
+
+
+def test_every_parameter_is_described_ranged_and_read_only_unless_live(nodes):
+    assert {n.get_name() for n in nodes} == {s.name for s in GRAPH}
+    problems, total = [], 0
+    for node in nodes:
+        for name, d in _declared(node):
+            total += 1
+            where = f'{node.get_name()}: {name}'
+            if len(d.description) < 8:
+                problems.append(f'{where}: no description')
+            value_type = node.get_parameter(name).type_.value
+            if value_type in NUMERIC and not (d.floating_point_range or d.integer_range):
+                problems.append(f'{where}: a number without a range')
+            if (
+                value_type == ParameterType.PARAMETER_STRING
+                and name not in FREE_STRINGS
+                and not d.additional_constraints.startswith('one of: ')
+            ):
+                problems.append(f'{where}: an enumerated string without its choices')
+            live = (node.get_name(), name) in RUNTIME_CHANGEABLE
+            if d.read_only == live:
+                problems.append(f'{where}: read_only={d.read_only}')
+    assert total > 80, total
+    assert not problems, '\n'.join(problems)
+
+
+CHOICES = [
+    ('dk_observer', 'observer.method'),
+    ('dk_observer', 'observer.backend'),
+    ('controller', 'timing.mode'),
+    ('controller', 'controller.model'),
+    ('controller', 'controller.mode'),
+    ('controller', 'controller.wait_for_reference'),
+    ('plant', 'timing.mode'),
+    ('plant', 'plant.integrator'),
+    ('plant', 'recording.compression'),
+]
+
+
+@pytest.mark.parametrize(('node_name', 'param'), CHOICES)
+def test_an_enumerated_string_refuses_a_typo(rclpy_context, tmp_path, node_name, param):
+    spec = next(s for s in GRAPH if s.name == node_name)
+    with pytest.raises(ConfigError, match=rf'{param}.*one of'):
+        _build(spec, rclpy_context, [Parameter(param, value='lock_step')], tmp_path / 'x.mcap')
+
+
+def test_a_number_outside_its_range_names_the_parameter(rclpy_context):
+    spec = next(s for s in GRAPH if s.name == 'controller')
+    with pytest.raises(ConfigError, match=r'controller\.bandwidth'):
+        _build(spec, rclpy_context, [Parameter('controller.bandwidth', value=1e6)])
+    with pytest.raises(ConfigError, match=r'controller\.bandwidth'):
+        _build(spec, rclpy_context, [Parameter('controller.bandwidth', value=float('nan'))])
