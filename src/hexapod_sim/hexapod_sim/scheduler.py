@@ -280,8 +280,8 @@ class TickScheduler:
             return 0.0
         late = -rem // P
         for _ in range(late):  # overslept: integrate the lost ticks, do not publish them
-            self._close_realtime(k - 1, due - late * P)
-            self.stats.tick(k, due, 0)
+            self._close_realtime(k - 1, self._origin + k * P)
+            self.stats.tick(k, self._origin + k * P, 0)
             self._step(k)
             k += 1
         self._close_realtime(k - 1, self._origin + k * P)

@@ -167,12 +167,17 @@ def test_realtime_oversleep_integrates_the_lost_ticks_without_publishing_them():
     sched, io = _scheduler('realtime', clock_after_answer=False)
     t0 = _handshake(sched, io)
     _at(sched, io, t0)
+    _at(sched, io, t0 + P)  # tick 1 published and answered in time
+    _answer(sched, io, 1, t0 + P + 200_000)
     io.calls.clear()
-    _at(sched, io, t0 + 4 * P + 10)  # ticks 1..3 lost in a stall
-    assert io.names('publish') == [('publish', 4)]
-    assert io.names('step') == [('step', 1), ('step', 2), ('step', 3)]  # the held command
-    s = sched.stats.summary()
-    assert s.skipped == 3  # 1..3 never published
+    _at(sched, io, t0 + 5 * P + 10)  # ticks 2..4 lost in a stall
+    assert io.names('publish') == [('publish', 5)]
+    assert io.names('step') == [('step', 2), ('step', 3), ('step', 4)]  # the held command
+    stats = sched.stats
+    s = stats.summary()
+    assert s.skipped == 3 and s.misses == 3  # 2..4 never published; tick 1 was in time
+    assert not stats.missed[1]
+    assert stats.due[2:5] == [t0 + k * P for k in (2, 3, 4)]  # on the grid
 
 
 def test_realtime_clock_goes_out_after_the_answer_not_before_the_measurement():
