@@ -214,3 +214,83 @@ def test_fast_readers_agree_with_the_generic_ones_on_rclpy_and_own_bytes():
     assert fast[0] == slow[0] and fast[1] == slow[1] and fast[2] == slow[2]
     for a, b in zip(fast[3][0][:3], slow[3][0][:3], strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_read_stamp_reads_the_leading_stamp_in_either_byte_order():
+    p = PoseStamped()
+    _stamp(p.header.stamp, 1_234_567 * 10**9 + 890_123_456)
+    data = serialize_message(p)
+    assert cdr.read_stamp(data) == 1_234_567 * 10**9 + 890_123_456
+    c = Clock()
+    _stamp(c.clock, 3_000_000_007)
+    assert cdr.read_stamp(serialize_message(c)) == 3_000_000_007
+    big = b'\x00\x00\x00\x00' + (-2).to_bytes(4, 'big', signed=True) + (7).to_bytes(4, 'big')
+    assert cdr.read_stamp(big) == -2 * 10**9 + 7  # CDR_BE, as other writers may send
+    for bad in (b'', b'\x00\x01\x00\x00\x01\x02'):
+        with pytest.raises(cdr.CdrError, match='no stamp'):
+            cdr.read_stamp(bad)
+
+
+def _rclpy_marker_array(frame, specs, stamp_ns, moving):
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    msg = MarkerArray()
+    rows = iter(moving)
+    for s in specs:
+        m = Marker(ns=s.ns, id=s.id, type=s.type, action=Marker.ADD)
+        m.header.frame_id = frame
+        _stamp(m.header.stamp, stamp_ns)
+        m.pose.orientation.w = 1.0
+        m.scale.x, m.scale.y, m.scale.z = s.scale
+        m.color.r, m.color.g, m.color.b, m.color.a = s.color
+        pts = [next(rows) for _ in range(s.points)] if isinstance(s.points, int) else s.points
+        m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in pts]
+        msg.markers.append(m)
+    return msg
+
+
+@pytest.mark.parametrize('frame', ['', 'a', 'hexapod_base', 'abc'])
+@pytest.mark.parametrize(
+    'layout',
+    [
+        [('base', 2), (7,), (12,)],
+        [('x', 0)],
+        [],
+        [(3,), ('long_namespace_1', 1), (0,), (5,)],
+    ],
+    ids=['machine', 'fixed-empty', 'no-markers', 'mixed'],
+)
+def test_marker_array_encoder_writes_rclpys_bytes(frame, layout):
+    """Every byte but the alignment padding (uninitialised in rclpy's output, zero here) is
+    rclpy's: nested sequences, int32, float32 colours, bools, the texture and mesh fields."""
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    specs = []
+    for i, entry in enumerate(layout):
+        fixed = isinstance(entry[0], str)
+        ns = entry[0] if fixed else f'm{i}' * (i + 1)
+        points = RNG.standard_normal((entry[1], 3)) if fixed else entry[0]
+        kind = (cdr.MARKER_LINE_STRIP, cdr.MARKER_LINE_LIST)[i % 2]
+        assert (cdr.MARKER_LINE_STRIP, cdr.MARKER_LINE_LIST) == (
+            Marker.LINE_STRIP,
+            Marker.LINE_LIST,
+        )
+        rgba = tuple(float(x) for x in RNG.random(4))
+        specs.append(cdr.MarkerSpec(ns, i, kind, tuple(RNG.standard_normal(3)), rgba, points))
+    enc = cdr.MarkerArrayEncoder(frame, specs)
+    spans = sorted(enc.constant + enc.variable)
+    for stamp in (0, 1, 1_999_999_999, 123_456_789_012):
+        moving = RNG.standard_normal((enc.count, 3))
+        ours = enc.encode(stamp, moving)
+        want = serialize_message(_rclpy_marker_array(frame, specs, stamp, moving))
+        assert len(ours) == len(want)
+        for a, b in spans:
+            assert ours[a:b] == want[a:b], (a, b)
+        covered = np.zeros(len(ours), bool)
+        for a, b in spans:
+            covered[a:b] = True
+        assert not np.frombuffer(ours, np.uint8)[~covered].any()
+        assert deserialize_message(ours, MarkerArray) == deserialize_message(want, MarkerArray)
+    with pytest.raises(ValueError, match='points expected'):
+        enc.encode(0, np.zeros((enc.count + 1, 3)))

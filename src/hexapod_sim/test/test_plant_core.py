@@ -434,28 +434,63 @@ def test_payload_in_config_changes_the_holding_forces(left_hand):
     assert heavy.position[2] < left_hand.geometry.home_position[2] - 1e-4
 
 
-def test_marker_bytes_equal_the_marker_message():
-    """The plant's MarkerArray fast path writes the same markers as the message path."""
-    from rclpy.serialization import deserialize_message
+def _marker_array(g, radius, cylinder, t_ns, p, R):
+    """The machine's MarkerArray built field by field with rclpy (the oracle of the fast path)."""
+    from geometry_msgs.msg import Point
+    from visualization_msgs.msg import Marker, MarkerArray
+
+    Bw = p + g.platform_points @ R.T
+    legs = Bw - g.base_points
+    split = g.base_points + cylinder * legs / np.linalg.norm(legs, axis=1)[:, None]
+    closed = [*range(6), 0]
+    outlines = (g.base_points[closed], Bw[closed])
+    cylinders = np.stack([g.base_points, split], axis=1).reshape(12, 3)
+    rods = np.stack([split, Bw], axis=1).reshape(12, 3)
+    specs = [
+        ('base', Marker.LINE_STRIP, (0.5, 0.5, 0.5, 1.0), 0.004, outlines[0]),
+        ('platform', Marker.LINE_STRIP, (0.1, 0.4, 0.9, 1.0), 0.004, outlines[1]),
+        ('cylinders', Marker.LINE_LIST, (0.8, 0.5, 0.1, 1.0), 2 * radius, cylinders),
+        ('rods', Marker.LINE_LIST, (0.8, 0.8, 0.8, 1.0), radius, rods),
+    ]
+    msg = MarkerArray()
+    for i, (ns, kind, rgba, width, points) in enumerate(specs):
+        m = Marker(ns=ns, id=i, type=kind, action=Marker.ADD)
+        m.header.frame_id = 'hexapod_base'
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(t_ns, 1_000_000_000)
+        m.pose.orientation.w = 1.0
+        m.scale.x = width
+        m.color.r, m.color.g, m.color.b, m.color.a = rgba
+        m.points = [Point(x=x, y=y, z=z) for x, y, z in points.tolist()]
+        msg.markers.append(m)
+    return msg
+
+
+def test_marker_bytes_are_rclpys_bytes_of_the_machine():
+    """The plant's MarkerArray fast path writes, for any pose, exactly the bytes rclpy
+    serialises for the machine's markers, except the alignment padding (rclpy leaves it
+    uninitialised, the fast path writes zeros)."""
+    from rclpy.serialization import deserialize_message, serialize_message
     from visualization_msgs.msg import MarkerArray
 
-    from hexapod_kinematics.geometry import load_preset
-    from hexapod_kinematics.rotations import exp_so3
     from hexapod_sim.ros.markers import MarkerBuilder
 
     g = load_preset('inria_left_hand').geometry
     builder = MarkerBuilder(g.base_points, g.platform_points, 0.01, 0.25)
-    p, R = g.home_position + np.array([0.01, -0.02, 0.005]), exp_so3([0.1, -0.05, 0.2])
-    fast = deserialize_message(builder.encode(1_234_567_890, p, R), MarkerArray)
-    slow = builder.update(1_234_567_890, p, R)
-    assert len(fast.markers) == 4
-    for a, b in zip(fast.markers, slow.markers, strict=True):
-        assert (a.header.stamp.sec, a.header.stamp.nanosec) == (1, 234_567_890)
-        assert a.ns == b.ns and a.type == b.type
-        np.testing.assert_array_equal(
-            [[q.x, q.y, q.z] for q in a.points], [[q.x, q.y, q.z] for q in b.points]
-        )
-    np.testing.assert_allclose(
-        [fast.markers[1].points[0].x, fast.markers[1].points[0].z],
-        (p + R @ g.platform_points[0])[[0, 2]],
-    )
+    enc = builder.encoder
+    spans = sorted(enc.constant + enc.variable)
+    padding = np.ones(len(enc.buf), bool)
+    for a, b in spans:
+        padding[a:b] = False
+    assert 0 < padding.sum() < 200  # after strings and before float64s and bools
+    rng = np.random.default_rng(11)
+    for k in range(8):
+        p = g.home_position + rng.normal(0.0, 0.02, 3)
+        R = exp_so3(rng.normal(0.0, 0.2, 3))
+        t_ns = int(rng.integers(0, 2**40)) if k else 0
+        ours = builder.encode(t_ns, p, R)
+        want = serialize_message(_marker_array(g, 0.01, 0.25, t_ns, p, R))
+        assert len(ours) == len(want)
+        for a, b in spans:
+            assert ours[a:b] == want[a:b], (k, a, b)
+        assert not np.frombuffer(ours, np.uint8)[padding].any()
+        assert deserialize_message(ours, MarkerArray) == deserialize_message(want, MarkerArray)

@@ -11,8 +11,9 @@ Format: OMG XCDR1 little endian as rmw_fastrtps writes it: a 4-byte encapsulatio
 from the end of the header; strings are uint32 length (with the NUL) + bytes + NUL; sequences are
 uint32 count + elements. Layouts are those of the Jazzy .msg files (std_msgs/Header, sensor_msgs/
 JointState, geometry_msgs/{PoseStamped, TwistStamped}, trajectory_msgs/{MultiDOFJointTrajectory,
-JointTrajectory}, rosgraph_msgs/Clock); the tests check every reader and writer against rclpy's
-own serialisation.
+JointTrajectory}, rosgraph_msgs/Clock, visualization_msgs/MarkerArray); the tests check every
+reader and writer against rclpy's own serialisation. This module is the one place that knows
+where a field sits: other code (the plant's markers, the recorder's publish times) asks it.
 
 Readers validate sizes and raise ``CdrError``; the callers check names, NaN and semantics.
 """
@@ -20,6 +21,7 @@ Readers validate sizes and raise ``CdrError``; the callers check names, NaN and 
 from __future__ import annotations
 
 import struct
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,11 +29,25 @@ ENCAPSULATION = b'\x00\x01\x00\x00'
 _I32 = struct.Struct('<i')
 _U32 = struct.Struct('<I')
 _TIME = struct.Struct('<iI')
+_TIME_BE = struct.Struct('>iI')
 _F64 = struct.Struct('<d')
 
 
 class CdrError(ValueError):
     """Bytes that are not a well-formed CDR message of the expected type."""
+
+
+def read_stamp(data: bytes) -> int:
+    """The leading ``builtin_interfaces/Time`` of a message, in ns: the stamp of a message whose
+    first field is a ``std_msgs/Header`` (or a Time, as ``rosgraph_msgs/Clock``). It is the first
+    field after the encapsulation header, so aligned at offset 4 in every CDR flavour; the byte
+    order is the encapsulation's (low bit of its 2nd byte: 1 little, 0 big endian), so bytes from
+    big-endian writers read too. Nothing else is checked (the recorder calls this per message)."""
+    try:
+        sec, nanosec = (_TIME if data[1] & 1 else _TIME_BE).unpack_from(data, 4)
+    except (IndexError, struct.error):
+        raise CdrError(f'no stamp in a {len(data)}-byte message (needs 12 bytes)') from None
+    return sec * 1_000_000_000 + nanosec
 
 
 class Reader:
@@ -128,6 +144,28 @@ class Writer:
         self._constant(at)
         return at
 
+    def i32(self, v: int) -> int:
+        self.align(4)
+        at = len(self.buf)
+        self.buf += _I32.pack(v)
+        self._constant(at)
+        return at
+
+    def u8(self, v: int) -> int:
+        """uint8, byte, char or bool (one byte, no alignment)."""
+        at = len(self.buf)
+        self.buf.append(int(v))
+        self._constant(at)
+        return at
+
+    def f32s(self, values) -> int:
+        """float32 fields of fixed value (e.g. a std_msgs/ColorRGBA), aligned to 4."""
+        self.align(4)
+        at = len(self.buf)
+        self.buf += np.asarray(values, dtype='<f4').tobytes()
+        self._constant(at)
+        return at
+
     def time(self, ns: int = 0, variable: bool = True) -> int:
         self.align(4)
         at = len(self.buf)
@@ -149,24 +187,80 @@ class Writer:
         for s in items:
             self.string(s)
 
-    def f64s(self, count: int) -> int:
-        """``count`` float64 zeros (aligned); returns their offset."""
+    def f64s(self, count: int, values=None, variable: bool = True) -> int:
+        """``count`` float64 (aligned): ``values`` or zeros, refilled by the encoder unless
+        ``variable`` is False; returns their offset."""
         if count == 0:
             return len(self.buf)
         self.align(8)
         at = len(self.buf)
-        self.buf += b'\x00' * (8 * count)
-        self.variable.append((at, at + 8 * count))
+        if values is None:
+            self.buf += b'\x00' * (8 * count)
+        else:
+            data = np.asarray(values, dtype='<f8').tobytes()
+            if len(data) != 8 * count:
+                raise ValueError(f'{count} float64 expected, got {len(data) // 8}')
+            self.buf += data
+        if variable:
+            self.variable.append((at, at + 8 * count))
+        else:
+            self._constant(at)
         return at
 
     def f64_seq(self, count: int) -> int:
         self.u32(count)
         return self.f64s(count)
 
-    def header(self, frame_id: str) -> int:
-        at = self.time()
+    def header(self, frame_id: str, variable: bool = True) -> int:
+        """std_msgs/Header: stamp (refilled unless ``variable`` is False), frame_id; returns the
+        stamp's offset."""
+        at = self.time(variable=variable)
         self.string(frame_id)
         return at
+
+    def marker(
+        self,
+        frame_id: str,
+        ns: str,
+        marker_id: int,
+        marker_type: int,
+        scale,
+        color,
+        points,
+    ) -> tuple[int, int]:
+        """One visualization_msgs/Marker (Jazzy): action ADD, identity pose, ``scale`` (3,),
+        ``color`` (4,) r g b a, lifetime 0 (forever), not frame-locked, no per-point colours, no
+        texture, UV coordinates, text or mesh. ``points``: (n, 3) m, fixed; or an int, that many
+        points the encoder refills. Returns the offsets of the header stamp and of the points."""
+        stamp = self.header(frame_id)
+        self.string(ns)
+        self.i32(marker_id)
+        self.i32(marker_type)
+        self.i32(MARKER_ADD)  # action
+        self.f64s(7, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0), variable=False)  # pose
+        self.f64s(3, scale, variable=False)
+        self.f32s(color)
+        self.time(0, variable=False)  # lifetime: builtin_interfaces/Duration, 0 = forever
+        self.u8(0)  # frame_locked
+        if isinstance(points, int):
+            self.u32(points)
+            at = self.f64s(3 * points)
+        else:
+            points = np.asarray(points, dtype=float).reshape(-1, 3)
+            self.u32(len(points))
+            at = self.f64s(points.size, points, variable=False)
+        self.u32(0)  # colors: std_msgs/ColorRGBA[]
+        self.string('')  # texture_resource
+        self.header('', variable=False)  # texture: sensor_msgs/CompressedImage header,
+        self.string('')  # format,
+        self.u32(0)  # data (uint8[])
+        self.u32(0)  # uv_coordinates: UVCoordinate[]
+        self.string('')  # text
+        self.string('')  # mesh_resource
+        self.string('')  # mesh_file: visualization_msgs/MeshFile filename,
+        self.u32(0)  # data (uint8[])
+        self.u8(0)  # mesh_use_embedded_materials
+        return stamp, at
 
 
 class _Template:
@@ -400,6 +494,73 @@ class LegsReferenceEncoder(_Template):
         for offset, values in zip(self.offsets, (lengths, rates, accelerations), strict=True):
             self._put(offset, values)
         return bytes(self.buf)
+
+
+# --- visualization_msgs/MarkerArray (the plant's view of the machine) ----------------------------
+
+# visualization_msgs/Marker constants (Marker.msg)
+MARKER_LINE_STRIP = 4
+MARKER_LINE_LIST = 5
+MARKER_ADD = 0
+
+
+class MarkerSpec(NamedTuple):
+    """One marker of a :class:`MarkerArrayEncoder` (see :meth:`Writer.marker`)."""
+
+    ns: str
+    id: int
+    type: int
+    scale: tuple[float, float, float]
+    color: tuple[float, float, float, float]
+    points: np.ndarray | int
+    """(n, 3) m, fixed; or the number of points each encode refills."""
+
+
+class MarkerArrayEncoder:
+    """A MarkerArray of fixed markers in one frame whose stamps (all the same) and moving points
+    are refilled per message; everything else is written once.
+
+    Attributes
+    ----------
+    count : int
+        Moving points per message, over all markers in order.
+    constant, variable : tuple of (start, end)
+        The byte spans of the layout (:class:`Writer`); the rest is alignment padding (zeros).
+    """
+
+    __slots__ = ('blocks', 'buf', 'constant', 'count', 'stamps', 'variable', 'view')
+
+    def __init__(self, frame_id: str, markers):
+        w = Writer()
+        w.u32(len(markers))
+        stamps, blocks, count = [], [], 0
+        for m in markers:
+            stamp, at = w.marker(frame_id, m.ns, m.id, m.type, m.scale, m.color, m.points)
+            stamps.append(stamp)
+            if isinstance(m.points, int) and m.points:
+                blocks.append((at, at + 24 * m.points, 24 * count, 24 * (count + m.points)))
+                count += m.points
+        self.buf = w.buf
+        self.view = np.frombuffer(self.buf, np.uint8)
+        self.stamps = tuple(stamps)
+        self.blocks = tuple(blocks)
+        self.count = count
+        self.constant, self.variable = tuple(w.constant), tuple(w.variable)
+
+    def encode(self, stamp_ns: int, points: np.ndarray) -> bytes:
+        """The message with every header stamped ``stamp_ns`` and ``points`` ((count, 3) m, the
+        moving points of the markers in order)."""
+        buf, pack = self.buf, _TIME.pack_into
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        for at in self.stamps:
+            pack(buf, at, sec, nanosec)
+        src = np.ascontiguousarray(points, dtype='<f8').reshape(-1).view(np.uint8)
+        if len(src) != 24 * self.count:
+            raise ValueError(f'{self.count} points expected, got {len(src) // 24}')
+        view = self.view
+        for a, b, c, d in self.blocks:
+            view[a:b] = src[c:d]
+        return bytes(buf)
 
 
 # --- fast readers: a template match, else the generic reader -----------------------------------
