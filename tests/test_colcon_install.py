@@ -35,6 +35,7 @@ NODES = [
 CLIS = [
     ('replay', 'hexapod_sim'),
     ('report', 'hexapod_sim'),
+    ('recover', 'hexapod_sim'),
     ('bringup', 'hexapod_control'),
     ('hexapod', 'hexapod_control'),
 ]

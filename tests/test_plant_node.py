@@ -1,6 +1,7 @@
 """The plant as a separate process over DDS (issue 3): it holds under statics holding forces and
 moves the right way after a step, bad commands are rejected and the previous one held, silence
-engages the brake, and the MCAP holds every message sent and received."""
+engages the brake, and the MCAP holds every message sent and received; killed with SIGKILL, its
+log loses at most the last chunk and ``recover`` makes it readable by every MCAP reader."""
 
 from __future__ import annotations
 
@@ -355,3 +356,93 @@ def test_end_stop_latches_the_brake_until_plant_reset(
         assert not faulted(), probe.plant_status()
     finally:
         probe.close()
+
+
+def test_recover_rewrites_the_killed_plant_log_for_every_reader(
+    node_processes, rclpy_context, spin, tmp_path
+):
+    """Issue 11, row 9: the plant killed with SIGKILL leaves a log without footer or summary,
+    which mcap's indexed reader refuses. The ``recover`` console script rewrites it into a
+    finalised log that mcap (CRCs checked), mcap_ros2 and rosbags read, holding what the plant
+    recorded before the kill: every command the probe sent up to the last one recovered and
+    nothing else, every measurement the probe received up to then, at most the last chunk lost."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    import warnings
+    from pathlib import Path
+
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rosbags.highlevel import AnyReader
+
+    sent_at = {}  # stamp -> wall time the probe answered it
+
+    def policy(t, *_):
+        sent_at[round(t * 1e9)] = time.monotonic()
+        return HOLD
+
+    probe = Probe(rclpy_context, policy)
+    try:
+        log = _start_plant(
+            node_processes, tmp_path, '-p', 'timing.mode:=realtime', '-p', 'timing.duration:=60.0'
+        )
+        assert spin(probe.executor, lambda: len(probe.sent) >= 3000, timeout=120)
+        killed = time.monotonic()
+        node_processes.stop('plant', signal.SIGKILL)
+    finally:
+        probe.close()
+    with open(log, 'rb') as f, pytest.raises(McapError):
+        list(make_reader(f).iter_messages())
+
+    out = tmp_path / 'recovered.mcap'
+    run = subprocess.run(
+        [str(Path(sys.prefix) / 'bin' / 'recover'), str(log), '-o', str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert 'summary missing' in run.stderr and f'wrote {out}' in run.stdout
+
+    # exactly what the project's scan of the killed log finds, now through mcap's index
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', UserWarning)  # truncated: the point of the test
+        scanned = LogReader(log)
+    with scanned:
+        want = sorted(
+            (m.topic, m.log_time_ns, m.publish_time_ns, m.data) for m in scanned.messages()
+        )
+        topics = {t: (i.type_name, i.offered_qos_profiles) for t, i in scanned.topics.items()}
+    assert len(want) > 5000
+    with open(out, 'rb') as f:
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == 'ros2'
+        assert reader.get_summary().statistics.message_count == len(want)
+        got, stamps = [], {}
+        for _, ch, m, decoded in reader.iter_decoded_messages(log_time_order=False):
+            got.append((ch.topic, m.log_time, m.publish_time, m.data))
+            if ch.topic in ('/hexapod/legs/effort_command', '/hexapod/legs/joint_states'):
+                stamp = decoded.header.stamp
+                stamps.setdefault(ch.topic, []).append(stamp.sec * 10**9 + stamp.nanosec)
+    assert sorted(got) == want
+    with AnyReader([out]) as ar:
+        assert ar.message_count == len(want)
+        assert {c.topic: c.msgtype for c in ar.connections} == {t: v[0] for t, v in topics.items()}
+        assert sum(1 for c, _, raw in ar.messages() if ar.deserialize(raw, c.msgtype)) == len(want)
+    with LogReader(out, validate_crcs=True) as r:  # complete now, QoS kept
+        assert not r.truncated and not r.warnings
+        assert {t: (i.type_name, i.offered_qos_profiles) for t, i in r.topics.items()} == topics
+
+    # a prefix of what was published: the commands exactly, up to the last one recovered
+    commands = stamps['/hexapod/legs/effort_command']
+    sent = {cv.stamp_to_ns(m.header.stamp) for m in probe.sent}
+    assert set(commands) == {s for s in sent if s <= max(commands)}
+    received = {cv.stamp_to_ns(m.header.stamp) for m in probe.received}
+    joints = stamps['/hexapod/legs/joint_states']
+    assert {s for s in received if s <= max(commands)} <= set(joints)
+    # ... losing at most the last chunk (64 KiB or 1 s of wall time, plus scheduling slack)
+    old = {s for s, t in sent_at.items() if t < killed - 1.5}
+    assert len(old) > 500 and old <= set(commands)

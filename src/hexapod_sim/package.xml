@@ -3,7 +3,7 @@
 <package format="3">
   <name>hexapod_sim</name>
   <version>0.1.0</version>
-  <description>The simulated 6-UPS plant (integrators, friction, saturation, end stops, sensors) on the machine model of hexapod_kinematics, MCAP recorder, replay and report; nodes plant, replay.</description>
+  <description>The simulated 6-UPS plant (integrators, friction, saturation, end stops, sensors) on the machine model of hexapod_kinematics, MCAP recorder, replay, report and recover; nodes plant, replay.</description>
   <maintainer email="hexapod@example.org">hexapod developers</maintainer>
   <license>Apache-2.0</license>
 

@@ -20,8 +20,8 @@ setup(
     maintainer_email='hexapod@example.org',
     description=(
         'The simulated 6-UPS plant (integrators, friction, saturation, end stops, sensors) on '
-        'the machine model of hexapod_kinematics, MCAP recorder, replay and report; nodes '
-        'plant, replay.'
+        'the machine model of hexapod_kinematics, MCAP recorder, replay, report and recover; '
+        'nodes plant, replay.'
     ),
     license='Apache-2.0',
     entry_points={
@@ -29,6 +29,7 @@ setup(
             'plant = hexapod_sim.nodes.plant:main',
             'replay = hexapod_sim.nodes.replay:main',
             'report = hexapod_sim.report:main',
+            'recover = hexapod_sim.mcap_log.recover:main',
         ],
     },
 )

@@ -1,6 +1,7 @@
 """MCAP logs that ``ros2 bag``, Foxglove, ``rosbags`` and ``mcap_ros2`` read unchanged: a writer
 (``writer``), a validating reader (``reader``), the rosbag2 formats they carry (``rosbag2``:
-QoS YAML, BagMetadata) and publish times read from payloads (``stamps``). No ROS import (the ROS side is
+QoS YAML, BagMetadata), publish times read from payloads (``stamps``) and the ``recover``
+command for logs whose writer was killed. No ROS import (the ROS side is
 :mod:`hexapod_sim.ros.recorder`).
 
 File layout (what :class:`LogWriter` writes; DESIGN.md "Logs (MCAP)", reference/peers.md §4):
@@ -39,7 +40,8 @@ from DDS (raw subscriptions) are exact.
 naming the file), and iterates ``(topic, type_name, data, log_time_ns, publish_time_ns)`` in
 log-time order. A file without a valid footer/summary (the writing process was killed) is not an
 error: every message of every complete chunk is recovered by a sequential read (``mcap``'s
-StreamReader), with a ``LogTruncatedWarning`` saying the summary is missing.
+StreamReader), with a ``LogTruncatedWarning`` saying the summary is missing. ``recover`` rewrites
+such a file into a finalised one (:mod:`hexapod_sim.mcap_log.recover`).
 """
 
 from hexapod_sim.mcap_log.errors import LogError, LogTruncatedWarning
