@@ -23,13 +23,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import rclpy
 import yaml
-from rclpy.executors import ExternalShutdownException
 
 from hexapod_control.graph import DEFAULT_NAMESPACE, DEFAULT_PARAMS, GRAPH, NodeSpec, select
 from hexapod_kinematics.geometry import PresetError, find_config_file
-from hexapod_kinematics.ros.executor import EXECUTORS, make_executor, spin, tune_garbage_collector
+from hexapod_kinematics.ros.executor import EXECUTORS, run_graph
 from hexapod_kinematics.ros.params import ConfigError
 
 WITHOUT_GUARD_REMAP = 'platform/reference_safe:=platform/reference'
@@ -156,41 +154,19 @@ def run_processes(specs, params: list[Path], namespace: str, executor: str) -> i
 
 def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) -> int:
     """Every node of ``specs`` in this process on one executor."""
-    rclpy.init(args=['bringup', *_node_ros_args(GRAPH[0], GRAPH, params, namespace)])
-    nodes = []
-    executor = None
-    code = 0
-    try:
-        executor = make_executor(executor_kind)
-        driver = None
-        for spec in specs:
-            remap = 'guard' not in {s.name for s in specs} and spec.name in ('ik', 'controller')
-            cli_args = ['--ros-args', '-r', WITHOUT_GUARD_REMAP] if remap else None
-            node = spec.node_class()(cli_args=cli_args)
-            nodes.append(node)
-            executor.add_node(node)
-            if spec.drives_time:
-                driver = node
-        tune_garbage_collector()
-        if driver is not None:
-            driver.run(executor)
-        else:
-            spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (PresetError, ConfigError, ValueError) as exc:
-        print(f'[bringup] configuration error: {exc}', file=sys.stderr, flush=True)
-        code = 2
-    finally:
-        for node in reversed(nodes):
-            if hasattr(node, 'close'):
-                node.close()
-        if executor is not None:
-            executor.shutdown()
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    remap = 'guard' not in {s.name for s in specs}
+
+    def factory(spec: NodeSpec):
+        def build():
+            cli_args = None
+            if remap and spec.name in ('ik', 'controller'):
+                cli_args = ['--ros-args', '-r', WITHOUT_GUARD_REMAP]
+            return spec.node_class()(cli_args=cli_args)
+
+        return build
+
+    argv = ['bringup', *_node_ros_args(GRAPH[0], GRAPH, params, namespace)]
+    return run_graph([factory(spec) for spec in specs], argv, executor_kind)
 
 
 def main(argv=None) -> int:

@@ -16,6 +16,7 @@ from rclpy.node import Node
 
 from hexapod_kinematics.geometry import PresetError
 from hexapod_kinematics.ros.params import ConfigError
+from hexapod_kinematics.ros.profiling import CallbackProfile
 
 EXECUTORS = ('events', 'single')
 
@@ -76,27 +77,31 @@ def tune_garbage_collector(thresholds=GC_THRESHOLDS) -> None:
     gc.set_threshold(*thresholds)
 
 
-def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
-    """The Jazzy ``main()`` of one node: init, build, spin, and a clean shutdown on SIGINT/SIGTERM.
+def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind: str) -> int:
+    """The Jazzy ``main()`` of one process: init, build every node, one executor, spin, and a
+    clean shutdown on SIGINT/SIGTERM. Returns the exit code (2: a configuration error).
 
-    A node with a ``run(executor)`` method (the plant, which drives time) gets the loop; others
-    are spun. A configuration error is reported on stderr and gives exit code 2.
+    A node with a ``run(executor)`` method (the plant, which drives time) gets the loop; without
+    one the executor is spun. ``$HEXAPOD_PROFILE`` profiles every callback (``profiling``).
     """
-    argv = list(sys.argv if args is None else args)
-    kind, argv = parse_executor(argv)
-    rclpy.init(args=argv)
-    node = executor = None
+    rclpy.init(args=list(argv))
+    nodes: list[Node] = []
+    executor = profile = None
     code = 0
     try:
         try:
-            node = factory()
+            for factory in factories:
+                nodes.append(factory())
         except ValueError as exc:  # every configuration error is a ValueError subclass
             raise ConfigError(str(exc)) from None
         executor = make_executor(kind)
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
+        profile = CallbackProfile.from_environment(nodes)
         tune_garbage_collector()
-        if hasattr(node, 'run'):
-            node.run(executor)
+        driver = next((n for n in nodes if hasattr(n, 'run')), None)
+        if driver is not None:
+            driver.run(executor)
         else:
             spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -105,11 +110,23 @@ def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> 
         print(f'[FATAL] configuration error: {exc}', file=sys.stderr, flush=True)
         code = 2
     finally:
-        if node is not None and hasattr(node, 'close'):
-            node.close()
+        if profile is not None:
+            profile.stop()
+        for node in reversed(nodes):
+            if hasattr(node, 'close'):
+                node.close()
+        if profile is not None:
+            ticks = next((n.k_pub + 1 for n in nodes if hasattr(n, 'k_pub')), None)
+            profile.write(ticks=ticks)
         if executor is not None:
             executor.shutdown()
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:
+    """The ``main()`` of a node executable: ``--executor events|single``, then ROS arguments."""
+    kind, argv = parse_executor(list(sys.argv if args is None else args))
+    return run_graph([factory], argv, kind)
