@@ -1,11 +1,13 @@
 """The plant as a separate process over DDS (issue 3): it holds under statics holding forces and
 moves the right way after a step, bad commands are rejected and the previous one held, silence
-engages the brake, and the MCAP holds every message sent and received; killed with SIGKILL, its
+engages the brake, and the MCAP holds every message sent and received; killed with SIGKILL alone,
+its log writer process still finalises the log; killed with its writer (the process group), the
 log loses at most the last chunk and ``recover`` makes it readable by every MCAP reader."""
 
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -253,9 +255,10 @@ def test_realtime_mode_runs_on_the_wall_clock(node_processes, rclpy_context, spi
 def test_sigkill_loses_only_the_last_chunk_of_the_plant_log(
     node_processes, rclpy_context, spin, tmp_path
 ):
-    """The plant writes its log in the loop's slack (deferred writer, 64 KiB chunks closed by
-    size or after 1 s of wall time): killed with SIGKILL, every message it published and every
-    command it received more than a chunk interval before the kill is readable."""
+    """The plant's log writer process writes chunks closed by size or after 1 s of wall time:
+    the plant and its writer killed together (SIGKILL to the process group), every message it
+    published and every command it received more than a chunk interval before the kill is
+    readable."""
     import signal
     import time
 
@@ -298,6 +301,48 @@ def test_sigkill_loses_only_the_last_chunk_of_the_plant_log(
     assert {s for s in received if s <= old[-1]} <= set(joints)
     running = [j for j in joints if j > 0]  # tick 0 repeats during the start handshake
     assert running == sorted(set(running))
+
+
+def test_sigkill_of_the_plant_alone_leaves_a_finalised_complete_log(
+    node_processes, rclpy_context, spin, tmp_path
+):
+    """Killed with SIGKILL, the plant cannot finalise its log; its writer process can: it reads
+    the pipe to its end and finalises the file, with every message the plant had handed over."""
+    import os
+    import signal
+    import time
+
+    probe = Probe(rclpy_context, lambda t, *_: HOLD)
+    try:
+        log = _start_plant(
+            node_processes, tmp_path, '-p', 'timing.mode:=realtime', '-p', 'timing.duration:=60.0'
+        )
+        assert spin(probe.executor, lambda: len(probe.sent) >= 1500, timeout=120)
+        plant = next(p for n, p, _ in node_processes.procs if n == 'plant')
+        os.kill(plant.pid, signal.SIGKILL)  # the plant alone, not its process group
+        plant.wait(timeout=10)
+        spin(probe.executor, lambda: False, timeout=0.5)
+    finally:
+        probe.close()
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline:  # the writer finalises after the end of the pipe
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            with LogReader(log) as reader:
+                if not reader.truncated:
+                    break
+        time.sleep(0.2)
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # finalised: no truncation warning
+        with LogReader(log) as reader:
+            assert not reader.truncated
+            joints = [
+                cv.stamp_to_ns(deserialize(m).header.stamp)
+                for m in reader.messages(topics=['/hexapod/legs/joint_states'])
+            ]
+    received = sorted({cv.stamp_to_ns(m.header.stamp) for m in probe.received})
+    # every measurement the probe got is in the log, but the last ~10 ms the plant still held
+    assert set(received[:-20]) <= set(joints)
 
 
 def test_end_stop_latches_the_brake_until_plant_reset(

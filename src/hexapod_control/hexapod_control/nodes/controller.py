@@ -38,6 +38,7 @@ from hexapod_kinematics.ros.params import (
     declare_timing_mode,
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
 
 
@@ -170,7 +171,7 @@ class ControllerNode(Node):
         self.status = DiagnosticStatus()
         self.log = ThrottledLog(self)
 
-        self.pub = self.create_publisher(JointState, 'legs/effort_command', LOOP_PUB_QOS)
+        self.pub = LoopPublisher(self, JointState, 'legs/effort_command', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'controller/status', COMMAND_QOS)
         for msg_type, topic, callback in (
             (PoseStamped, 'platform/pose_estimate', self.on_pose),

@@ -40,6 +40,7 @@ from hexapod_kinematics.ros.params import (
     declare_tick_period_ns,
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
 
 
@@ -135,9 +136,7 @@ class TrajectoryNode(Node):
         self.answers = TickAnswers(depth=3)  # the last ticks' references, by tick index
         self.last_clock_tick = -1
         self.status = DiagnosticStatus()
-        self.pub = self.create_publisher(
-            MultiDOFJointTrajectory, 'platform/reference', LOOP_PUB_QOS
-        )
+        self.pub = LoopPublisher(self, MultiDOFJointTrajectory, 'platform/reference', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'trajectory/status', COMMAND_QOS)
         self.create_subscription(Clock, '/clock', self.on_clock, LOOP_SUB_QOS, raw=True)
         self.create_subscription(

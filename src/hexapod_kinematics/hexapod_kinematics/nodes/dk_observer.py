@@ -30,6 +30,7 @@ from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import declare, declare_robot
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.tap import LoopPublisher
 
 
 class DirectKinematicsObserver(Node):
@@ -101,10 +102,8 @@ class DirectKinematicsObserver(Node):
         # Staleness needs "now": the node's clock when it runs on sim time (/clock), else off.
         self.clocked = bool(self.get_parameter('use_sim_time').value)
         self.status_msg = DiagnosticStatus()
-        self.pose_pub = self.create_publisher(PoseStamped, 'platform/pose_estimate', LOOP_PUB_QOS)
-        self.twist_pub = self.create_publisher(
-            TwistStamped, 'platform/twist_estimate', LOOP_PUB_QOS
-        )
+        self.pose_pub = LoopPublisher(self, PoseStamped, 'platform/pose_estimate', LOOP_PUB_QOS)
+        self.twist_pub = LoopPublisher(self, TwistStamped, 'platform/twist_estimate', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'observer/status', COMMAND_QOS)
         self.create_subscription(
             JointState, 'legs/joint_states', self.on_joint_states, LOOP_SUB_QOS, raw=True

@@ -30,6 +30,7 @@ from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import declare, declare_robot, declare_tick_period_ns
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LATCHED_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
 
 
@@ -67,8 +68,8 @@ class GuardNode(Node):
         self.passed = 0
         self.log = ThrottledLog(self)
         self.substituted = 0
-        self.pub = self.create_publisher(
-            MultiDOFJointTrajectory, 'platform/reference_safe', LOOP_PUB_QOS
+        self.pub = LoopPublisher(
+            self, MultiDOFJointTrajectory, 'platform/reference_safe', LOOP_PUB_QOS
         )
         self.state_pub = self.create_publisher(DiagnosticArray, 'guard/state', LATCHED_QOS)
         self.validation_pub = self.create_publisher(

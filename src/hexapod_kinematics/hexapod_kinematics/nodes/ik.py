@@ -20,6 +20,7 @@ from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import declare, declare_robot
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.tap import LoopPublisher
 
 
 class InverseKinematicsNode(Node):
@@ -43,7 +44,7 @@ class InverseKinematicsNode(Node):
         self.log = ThrottledLog(self)
         self.rejected = 0
         self.last_reason = ''
-        self.pub = self.create_publisher(JointTrajectory, 'legs/reference', LOOP_PUB_QOS)
+        self.pub = LoopPublisher(self, JointTrajectory, 'legs/reference', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'ik/status', COMMAND_QOS)
         self.create_subscription(
             MultiDOFJointTrajectory,

@@ -55,6 +55,7 @@ from hexapod_kinematics.ros.params import (
     declare_timing_mode,
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.tap import LoopPublisher, loop_publishers
 from hexapod_sim.plant import PlantSimulator
 from hexapod_sim.ros.markers import MarkerBuilder
 from hexapod_sim.ros.plant_params import (
@@ -71,7 +72,10 @@ RECORD_DEPTH = 2000
 """Keep-last depth of the recorder's subscriptions: messages wait there until the loop drains
 them (every tick; forced after ``TimingConfig.record_max_lag`` ticks), so 2 s of a 1 kHz
 topic."""
-RECORD_CHUNK_SIZE = 64 * 1024
+RECORD_CHUNK_SIZE = 256 * 1024
+RECORD_DRAIN_NS = 5_000_000
+"""Wall ns between drains of the recorder's DDS subscriptions (an empty take costs ~1 µs a
+topic, and most of them are statuses at a few Hz)."""
 
 
 class PlantNode(Node):
@@ -107,16 +111,17 @@ class PlantNode(Node):
         self.next_diag_ns = 0
         self.next_markers_ns = 0
         self._measured = None  # (lengths, rates, forces) of the tick being published
+        self._next_drain = 0  # wall ns of the recorder's next drain
         self._closed = False
 
         self.clock_bytes = cdr.ClockEncoder()
         self.js_bytes = cdr.JointStateEncoder(LEG_NAMES)
         self.writer = cv.PoseWriter()
-        self.clock_pub = self.create_publisher(Clock, '/clock', LOOP_PUB_QOS)
-        self.js_pub = self.create_publisher(JointState, 'legs/joint_states', LOOP_PUB_QOS)
-        self.truth_pub = self.create_publisher(PoseStamped, 'platform/pose_truth', LOOP_PUB_QOS)
+        self.clock_pub = LoopPublisher(self, Clock, '/clock', LOOP_PUB_QOS)
+        self.js_pub = LoopPublisher(self, JointState, 'legs/joint_states', LOOP_PUB_QOS)
+        self.truth_pub = LoopPublisher(self, PoseStamped, 'platform/pose_truth', LOOP_PUB_QOS)
+        self.markers_pub = LoopPublisher(self, MarkerArray, 'visualization/markers', COMMAND_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-        self.markers_pub = self.create_publisher(MarkerArray, 'visualization/markers', COMMAND_QOS)
         self.markers = MarkerBuilder(
             preset.geometry.base_points,
             preset.geometry.platform_points,
@@ -134,21 +139,16 @@ class PlantNode(Node):
             self.recorder = self._make_recorder(*recording)
 
     def _make_recorder(self, path: str, directory: str, compression: str):
-        """A polled recorder on a node of its own that no executor spins: the loop drains it
-        when it has time (``_record``), so recording adds no callback to the loop's path."""
-        from hexapod_sim.mcap_log import LogWriter, default_log_path
+        """The log: the loop publishers of this process are tapped (written as they publish:
+        every node's, in the composed layout), the other topics are taken from a polled
+        recorder on a node of its own that no executor spins; the loop drains it when it has
+        time (``record``). The file itself is written by a writer process (``LogSink``)."""
+        from hexapod_sim.mcap_log import default_log_path
+        from hexapod_sim.mcap_log.sink import LogSink
         from hexapod_sim.ros.recorder import TopicRecorder
 
         target = Path(path) if path else default_log_path(directory)
-        # Written by this thread in the loop's slack (no writer thread to contend for the GIL:
-        # that cost the composed lockstep loop ~40 % here), in 64 KiB chunks (~0.5 ms to close).
-        writer = LogWriter(
-            target,
-            compression=compression,
-            background=False,
-            deferred=True,
-            chunk_size=RECORD_CHUNK_SIZE,
-        )
+        writer = LogSink(target, compression=compression, chunk_size=RECORD_CHUNK_SIZE)
         self.log_path = target
         self.get_logger().info(f'recording to {target}')
         self.recorder_node = rclpy.create_node(
@@ -157,15 +157,17 @@ class PlantNode(Node):
             context=self.context,
             start_parameter_services=False,
         )
-        return TopicRecorder(
+        recorder = TopicRecorder(
             self.recorder_node,
             writer,
             namespace=self.get_namespace().strip('/') or None,
             clock=lambda: self.sim_time_ns,
-            own=(self.clock_pub, self.js_pub, self.truth_pub, self.diag_pub, self.markers_pub),
+            own=(self.diag_pub,),
             depth=RECORD_DEPTH,
             polled=True,
         )
+        recorder.tap(loop_publishers(self.context))
+        return recorder
 
     @property
     def sim_time_ns(self) -> int:
@@ -190,24 +192,22 @@ class PlantNode(Node):
         self._measured = self.sim.measure()
 
     def send_clock(self, t_ns: int) -> None:
-        self._send(self.clock_pub, self.clock_bytes.encode(t_ns))
+        self.clock_pub.publish(self.clock_bytes.encode(t_ns))
 
     def send_measurement(self, k: int) -> int:
         lengths, rates, forces = self._measured
         js = self.js_bytes.encode(k * self.period_ns, lengths, rates, forces)
         t_pub = pc()
-        self._send(self.js_pub, js)
+        self.js_pub.publish(js)
         return t_pub
 
     def send_extras(self, k: int) -> None:
         t_ns = k * self.period_ns
-        self._send(
-            self.truth_pub, self.writer.pose_bytes(t_ns, self.sim.position, self.sim.rotation)
-        )
+        self.truth_pub.publish(self.writer.pose_bytes(t_ns, self.sim.position, self.sim.rotation))
         if self.outputs.markers_period_ns and t_ns >= self.next_markers_ns:
             self.next_markers_ns = t_ns + self.outputs.markers_period_ns
-            self._send(
-                self.markers_pub, self.markers.encode(t_ns, self.sim.position, self.sim.rotation)
+            self.markers_pub.publish(
+                self.markers.encode(t_ns, self.sim.position, self.sim.rotation)
             )
 
     def step(self, k: int) -> None:
@@ -228,12 +228,17 @@ class PlantNode(Node):
                 self._fault(f'end stop: {where}: limit switch, brake engaged')
 
     def record(self) -> None:
-        """Drain the recorder's subscriptions (and rescan the graph twice a second)."""
+        """Send what the taps queued to the log writer when due, and every ``RECORD_DRAIN_NS``
+        drain the recorder's DDS subscriptions (the topics of other processes, the statuses;
+        they wait in their ``RECORD_DEPTH`` queues) and rescan the graph twice a second."""
         rec = self.recorder
         if rec is not None:
-            rec.drain()
+            now = pc()
+            if now >= self._next_drain:
+                self._next_drain = now + RECORD_DRAIN_NS
+                rec.drain()
+                rec.maintain(now)
             rec.writer.flush_if_due()
-            rec.maintain(pc())
 
     def periodic(self) -> None:
         t_ns = self.sim_time_ns
@@ -275,8 +280,9 @@ class PlantNode(Node):
     # --- publishing -------------------------------------------------------------------------
 
     def _send(self, publisher, msg) -> None:
-        """Publish a message (or its CDR bytes) and hand the same bytes to the recorder."""
-        data = msg if isinstance(msg, bytes) else serialize_message(msg)
+        """Publish a message and hand the same bytes to the recorder (the loop publishers'
+        bytes reach it through their taps)."""
+        data = serialize_message(msg)
         publisher.publish(data)
         if self.recorder is not None:
             self.recorder.record_own(publisher, data=data)

@@ -258,6 +258,7 @@ class TopicRecorder:
         self._subscriptions: dict[str, Any] = {}
         self._own: dict[Any, tuple[int, bool]] = {}  # topic/publisher -> (channel, stamped)
         self._skipped: set[str] = set()
+        self._taps: list = []
         self._closed = False
         for publisher in own:
             self.add_own(publisher)
@@ -441,10 +442,30 @@ class TopicRecorder:
         self._own[topic] = entry
         return entry
 
+    def tap(self, publishers: Iterable) -> None:
+        """Record in-process loop publishers (``hexapod_kinematics.ros.tap.LoopPublisher``)
+        through their taps: each message is written when it is published, with no DDS
+        subscription (and any the graph scan made is dropped)."""
+        derives = getattr(self.writer, 'derives_publish_time', False)
+        for lp in publishers:
+            cid, stamped = self.add_own(lp.publisher)
+            tapped = self._tapped_derived if derives else self._tapped
+            lp.tap = functools.partial(tapped, cid, stamped)
+            self._taps.append(lp)
+
+    def _tapped(self, cid: int, stamped: bool, data: bytes) -> None:
+        t = self._now()
+        self.writer.write(cid, t, data, cdr_stamp_ns(data) if stamped else t)
+
+    def _tapped_derived(self, cid: int, _stamped: bool, data: bytes) -> None:
+        self.writer.write(cid, self._now(), data)  # the writer reads the header stamp
+
     def close(self) -> None:
         """Stop recording and finish the log (idempotent)."""
         if self._closed:
             return
+        for lp in self._taps:
+            lp.tap = None
         if self.polled:  # what is still queued (the final drain)
             try:
                 self.drain()
