@@ -16,7 +16,7 @@ from hexapod_kinematics.geometry import HexapodGeometry
 
 
 @njit(cache=True)
-def _leg_motion(A, B, p, R, W, Wd, out):  # pragma: no cover - compiled
+def leg_motion(A, B, p, R, W, Wd, out):  # pragma: no cover - compiled
     """out (3, 6): lengths, rates, accelerations."""
     vx, vy, vz, wx, wy, wz = W[0], W[1], W[2], W[3], W[4], W[5]
     ax, ay, az, bx, by, bz = Wd[0], Wd[1], Wd[2], Wd[3], Wd[4], Wd[5]
@@ -49,9 +49,9 @@ class LegMotion:
         self.B = np.ascontiguousarray(geometry.platform_points, dtype=float)
         self.out = np.zeros((3, 6))
         z = np.zeros(6)
-        _leg_motion(self.A, self.B, geometry.home_position.copy(), np.eye(3), z, z, self.out)
+        leg_motion(self.A, self.B, geometry.home_position.copy(), np.eye(3), z, z, self.out)
 
     def __call__(self, p: np.ndarray, R: np.ndarray, twist: np.ndarray, accel: np.ndarray):
         """(lengths, rates, accelerations), each (6,): views, overwritten by the next call."""
-        _leg_motion(self.A, self.B, p, R, twist, accel, self.out)
+        leg_motion(self.A, self.B, p, R, twist, accel, self.out)
         return self.out[0], self.out[1], self.out[2]

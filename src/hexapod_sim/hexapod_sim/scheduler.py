@@ -135,6 +135,13 @@ class TickScheduler:
         self._origin = 0  # realtime: wall time of tick 0 on the grid
         self._wake = 0  # realtime: when the last sleep was meant to end
         self._drain_until = 0
+        self._k_seen = -1  # lockstep: the tick whose once-a-tick work is done
+        self._timeout_at = 0  # lockstep: wall ns after which tick k_seen is a miss
+
+    @property
+    def needs_cpu_time(self) -> bool:
+        """``update`` uses its ``cpu_ns`` (stall detection on the realtime grid)."""
+        return self.phase == REALTIME
 
     @property
     def running(self) -> bool:
@@ -236,13 +243,16 @@ class TickScheduler:
 
     def _lockstep(self, now: int) -> float:
         k = self.k_pub
-        if self.config.recording and k != self.k_recorded:  # once a tick, while the graph computes
-            self._record()
-        if self.k_ready <= k and now - self.stats.published[k] > self.config.lockstep_timeout_ns:
+        if k != self._k_seen:  # once a tick, while the graph computes
+            self._k_seen = k
+            self._timeout_at = self.stats.published[k] + self.config.lockstep_timeout_ns
+            if self.config.recording:
+                self._record()
+            self.io.periodic()
+        elif now > self._timeout_at and self.k_ready <= k:
             self.stats.close_tick(k, None)
             self._step(k)
             self._publish(k + 1, 0)
-        self.io.periodic()
         return self.config.lockstep_poll_s
 
     def _end_warmup(self, now: int) -> None:

@@ -25,7 +25,9 @@ from hexapod_kinematics.direct_kinematics import (
     REASONS,
     DirectKinematics,
 )
+from hexapod_kinematics.dk_compiled import ERR_NONPOSITIVE
 from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros import loop_kernels as lk
 from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import declare, declare_robot
@@ -92,7 +94,7 @@ class DirectKinematicsObserver(Node):
                 60.0,
             )
         )
-        self.last_stamp = -1
+        self._last = np.full(1, -1, dtype=np.int64)  # the last converged stamp (the kernel's)
         self.log = ThrottledLog(self)
         self.last_status_ns = -(1 << 62)
         self.last_level = ''
@@ -102,6 +104,18 @@ class DirectKinematicsObserver(Node):
         # Staleness needs "now": the node's clock when it runs on sim time (/clock), else off.
         self.clocked = bool(self.get_parameter('use_sim_time').value)
         self.status_msg = DiagnosticStatus()
+        # The compiled tick (ros/loop_kernels.observe): its arguments, fixed once.
+        js, self._pose, self._twist = cv.JS3, self.writer.pose, self.writer.twist
+        if self.solver.backend == 'compiled':
+            self._observe = lk.observe
+            self._observe_args = (
+                js.const, js.spans, js.stamp, js.offsets[0], js.offsets[1], self._last,
+                self.solver._buf, self.twist,
+                self._pose.view, self._pose.stamp, self._pose.offset,
+                self._twist.view, self._twist.stamp, self._twist.offset,
+            )  # fmt: skip
+        else:  # the numpy reference backend: the generic path
+            self.clocked = True
         self.pose_pub = LoopPublisher(self, PoseStamped, 'platform/pose_estimate', LOOP_PUB_QOS)
         self.twist_pub = LoopPublisher(self, TwistStamped, 'platform/twist_estimate', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'observer/status', COMMAND_QOS)
@@ -110,8 +124,31 @@ class DirectKinematicsObserver(Node):
         )
 
     def on_joint_states(self, data: bytes) -> None:
+        if not self.clocked:  # the whole tick in one compiled call
+            code, stamp = self._observe(lk.as_bytes_view(data), *self._observe_args)
+            if code == CONVERGED:
+                self.pose_pub.publish(bytes(self._pose.buf))
+                self.twist_pub.publish(bytes(self._twist.buf))
+                self._converged(stamp)
+                return
+            if code == lk.OUT_OF_ORDER:
+                self._fail(
+                    stamp, 'rejected', f'out-of-order stamp {stamp} ns < last {self.last_stamp} ns'
+                )
+                return
+            if code >= 0:  # the solve failed
+                self._fail(stamp, REASONS[code], f'direct kinematics failed: {REASONS[code]}')
+                return
+            if code not in (lk.LAYOUT, lk.NON_FINITE, ERR_NONPOSITIVE):
+                self._fail(self.last_stamp, 'rejected', f'bad measurement (code {code})')
+                return
+        self._observe_generic(data)  # another layout, or why it is refused, or sim time
+
+    def _observe_generic(self, data: bytes) -> None:
         try:
             stamp, lengths, rates, _ = cv.legs_from_joint_state_cdr(data, require_velocity=True)
+            if np.any(lengths <= 0.0):
+                raise cv.MessageError(f'leg lengths must be > 0 m, got {lengths.tolist()}')
         except cv.MessageError as exc:
             self._fail(self.last_stamp, 'rejected', f'bad measurement: {exc}')
             return
@@ -137,6 +174,18 @@ class DirectKinematicsObserver(Node):
             self.writer.pose_bytes(stamp, self.solver.out_position, self.solver.out_rotation)
         )
         self.twist_pub.publish(self.writer.twist_bytes(stamp, self.twist))
+        self._converged(stamp)
+
+    @property
+    def last_stamp(self) -> int:
+        """The stamp of the last converged measurement (ns; -1 before the first)."""
+        return int(self._last[0])
+
+    @last_stamp.setter
+    def last_stamp(self, stamp: int) -> None:
+        self._last[0] = stamp
+
+    def _converged(self, stamp: int) -> None:
         self.window.add(self.solver)
         if self.last_level != 'OK' or stamp - self.last_status_ns >= self.status_period_ns:
             self._publish_status(stamp, 'OK', 'converged', self.solver)

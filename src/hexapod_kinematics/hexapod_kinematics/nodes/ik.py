@@ -16,6 +16,7 @@ from hexapod_kinematics.geometry import LEG_NAMES
 from hexapod_kinematics.ik_compiled import LegMotion
 from hexapod_kinematics.ros import cdr
 from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros import loop_kernels as lk
 from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import declare, declare_robot
@@ -38,6 +39,17 @@ class InverseKinematicsNode(Node):
         )
         self.motion = LegMotion(self.geometry)
         self.encoder = cdr.LegsReferenceEncoder(LEG_NAMES)
+        g = self.geometry
+        ref = cdr.ReferenceEncoder(cv.BASE_FRAME, cv.PLATFORM_JOINT)  # the layout read
+        self._motion = np.zeros((3, 6))
+        self._kernel_args = (  # ros/loop_kernels.leg_references, fixed once
+            ref.const, ref.spans, ref.stamp, ref.transform, ref.velocity, ref.acceleration,
+            self.motion.A, self.motion.B,
+            np.ascontiguousarray(g.leg_length_min, float),
+            np.ascontiguousarray(g.leg_length_max, float),
+            np.zeros(3), np.zeros((3, 3)), np.zeros(6), np.zeros(6), self._motion,
+            self.encoder.view, self.encoder.stamp, np.array(self.encoder.offsets, np.int64),
+        )  # fmt: skip
         self.status = DiagnosticStatus()
         self.last_status_ns = -(1 << 62)
         self.published = 0
@@ -55,6 +67,15 @@ class InverseKinematicsNode(Node):
         )
 
     def on_reference(self, data: bytes) -> None:
+        code, stamp, leg = lk.leg_references(lk.as_bytes_view(data), *self._kernel_args)
+        if code == 0:
+            self._passed(stamp, bytes(self.encoder.buf))
+        elif code == lk.OUTSIDE:
+            self._outside(stamp, leg, self._motion[0])
+        else:  # another layout, or refused: the generic path says why
+            self._on_reference_generic(data)
+
+    def _on_reference_generic(self, data: bytes) -> None:
         try:
             stamp, p, R, twist, accel = cv.reference_from_cdr(data)
         except cv.MessageError as exc:
@@ -64,14 +85,20 @@ class InverseKinematicsNode(Node):
         g = self.geometry
         outside = np.nonzero((rho < g.leg_length_min) | (rho > g.leg_length_max))[0]
         if outside.size:
-            i = int(outside[0])
-            self._reject(
-                stamp,
-                f'unreachable: leg {i + 1} would be {rho[i]:.6f} m, stroke '
-                f'[{g.leg_length_min[i]:.6f}, {g.leg_length_max[i]:.6f}] m',
-            )
+            self._outside(stamp, int(outside[0]), rho)
             return
-        self.pub.publish(self.encoder.encode(stamp, rho, rates, accelerations))
+        self._passed(stamp, self.encoder.encode(stamp, rho, rates, accelerations))
+
+    def _outside(self, stamp: int, i: int, rho: np.ndarray) -> None:
+        g = self.geometry
+        self._reject(
+            stamp,
+            f'unreachable: leg {i + 1} would be {rho[i]:.6f} m, stroke '
+            f'[{g.leg_length_min[i]:.6f}, {g.leg_length_max[i]:.6f}] m',
+        )
+
+    def _passed(self, stamp: int, data: bytes) -> None:
+        self.pub.publish(data)
         self.published += 1
         if stamp - self.last_status_ns >= self.status_period_ns:
             self._status(stamp, 'OK', 'references passed on')

@@ -25,6 +25,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from hexapod_kinematics.ros.cdr_kernels import put
+
 ENCAPSULATION = b'\x00\x01\x00\x00'
 _I32 = struct.Struct('<i')
 _U32 = struct.Struct('<I')
@@ -272,7 +274,7 @@ class _Template:
     fall back to the generic ``Reader``.
     """
 
-    __slots__ = ('buf', 'checks', 'float_end', 'float_start', 'stamp', 'view')
+    __slots__ = ('buf', 'checks', 'const', 'float_end', 'float_start', 'spans', 'stamp', 'view')
 
     def __init__(self, writer: Writer, stamp_offset: int):
         self.buf = writer.buf
@@ -286,6 +288,10 @@ class _Template:
         if pos < len(self.buf):
             checks.append((pos, len(self.buf), bytes(self.buf[pos:])))
         self.checks = tuple(checks)
+        self.const = np.frombuffer(bytes(self.buf), np.uint8)
+        """The template's bytes (compiled readers compare the constant spans against them)."""
+        self.spans = np.array([(a, b) for a, b, _ in checks], dtype=np.int64).reshape(-1, 2)
+        """(n, 2) byte spans that are the same in every message of this layout."""
         floats = [r for r in writer.variable if r[0] != stamp_offset]
         self.float_start = min((a for a, _ in floats), default=len(self.buf))
         self.float_end = max((b for _, b in floats), default=len(self.buf))
@@ -318,8 +324,9 @@ class _Template:
         return np.frombuffer(data, '<f8', count, offset)
 
     def _put(self, offset: int, values) -> None:
-        n = len(values)
-        self.view[offset : offset + 8 * n] = np.asarray(values, dtype='<f8').view(np.uint8)
+        if type(values) is not np.ndarray or values.dtype != np.float64:
+            values = np.asarray(values, dtype=np.float64)
+        put(self.view, offset, values)
 
     def _stamp(self, ns: int) -> None:
         _TIME.pack_into(self.buf, self.stamp, *divmod(int(ns), 1_000_000_000))

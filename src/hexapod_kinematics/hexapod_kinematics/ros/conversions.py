@@ -21,6 +21,7 @@ from trajectory_msgs.msg import (
 
 from hexapod_kinematics.geometry import LEG_NAMES, N_LEGS
 from hexapod_kinematics.ros import cdr
+from hexapod_kinematics.ros import cdr_kernels as ck
 from hexapod_kinematics.rotations import (
     QUATERNION_UNIT_TOLERANCE,
     check_quaternion,
@@ -355,10 +356,74 @@ def _legs(values: np.ndarray, order, field: str, required: bool) -> np.ndarray |
     return values
 
 
+JS3 = cdr.JointStateEncoder(LEG_NAMES)  # the plant's measurements: positions, rates, forces
+_JS3_FIELDS = np.array(JS3.offsets, dtype=np.int64)
+_EFFORTS = cdr.JointStateEncoder(LEG_NAMES, position=False, velocity=False)  # the commands
+_EFFORT_FIELD = np.array(_EFFORTS.offsets[2:], dtype=np.int64)
+_POSE = cdr.pose_stamped_encoder(BASE_FRAME)
+_TWIST = cdr.twist_stamped_encoder(BASE_FRAME)
+_REFERENCE = cdr.ReferenceEncoder(BASE_FRAME, PLATFORM_JOINT)
+
+
 def legs_from_joint_state_cdr(
     data: bytes, require_velocity=False, require_effort=False, require_position=True
 ):
-    """``legs_from_joint_state`` for the CDR bytes of a sensor_msgs/JointState."""
+    """``legs_from_joint_state`` for the CDR bytes of a sensor_msgs/JointState.
+
+    The loop's own layouts (the plant's measurements, the controller's commands) are read by one
+    compiled call; anything else by the generic reader, which also explains every rejection."""
+    u8 = np.frombuffer(data, np.uint8)
+    t = JS3
+    out = np.empty((3, N_LEGS))
+    status, stamp = ck.read_legs(u8, t.const, t.spans, t.stamp, _JS3_FIELDS, out)
+    if status == ck.OK:
+        return stamp, out[0], out[1], out[2]
+    if status == ck.BAD_LAYOUT and not (require_position or require_velocity):
+        t = _EFFORTS
+        status, stamp = ck.read_legs(u8, t.const, t.spans, t.stamp, _EFFORT_FIELD, out)
+        if status == ck.OK:
+            return stamp, None, None, out[0]
+    return _legs_generic(data, require_velocity, require_effort, require_position)
+
+
+def pose_from_cdr(data: bytes):
+    """(stamp_ns, frame_id, p (3,), R (3, 3)) of PoseStamped bytes, validated."""
+    t = _POSE
+    p, R = np.empty(3), np.empty((3, 3))
+    u8 = np.frombuffer(data, np.uint8)
+    status, stamp = ck.read_pose(u8, t.const, t.spans, t.stamp, t.offset, p, R)
+    if status == ck.OK:
+        return stamp, BASE_FRAME, p, R
+    return _pose_generic(data)
+
+
+def twist_from_cdr(data: bytes):
+    """(stamp_ns, frame_id, twist (6,)) of TwistStamped bytes; rejects NaN/Inf."""
+    t = _TWIST
+    twist = np.empty(6)
+    u8 = np.frombuffer(data, np.uint8)
+    status, stamp = ck.read_vector(u8, t.const, t.spans, t.stamp, t.offset, twist)
+    if status == ck.OK:
+        return stamp, BASE_FRAME, twist
+    return _twist_generic(data)
+
+
+def reference_from_cdr(data: bytes):
+    """``reference_from_msg`` for the CDR bytes of a one-point MultiDOFJointTrajectory."""
+    t = _REFERENCE
+    p, R, twist, accel = np.empty(3), np.empty((3, 3)), np.empty(6), np.empty(6)
+    u8 = np.frombuffer(data, np.uint8)
+    status, stamp = ck.read_reference(
+        u8, t.const, t.spans, t.stamp, t.transform, t.velocity, t.acceleration, p, R, twist, accel
+    )
+    if status == ck.OK:
+        return stamp, p, R, twist, accel
+    return _reference_generic(data)
+
+
+def _legs_generic(
+    data: bytes, require_velocity=False, require_effort=False, require_position=True
+):
     try:
         stamp, names, pos, vel, eff = _JOINT_STATES(data)
     except cdr.CdrError as exc:
@@ -378,8 +443,7 @@ def legs_from_joint_state_cdr(
     )
 
 
-def pose_from_cdr(data: bytes):
-    """(stamp_ns, frame_id, p (3,), R (3, 3)) of PoseStamped bytes, validated."""
+def _pose_generic(data: bytes):
     try:
         stamp, frame, v = _POSES(data)
     except cdr.CdrError as exc:
@@ -388,8 +452,7 @@ def pose_from_cdr(data: bytes):
     return stamp, frame.decode(errors='replace'), p, _unit_quaternion(v[3:])
 
 
-def twist_from_cdr(data: bytes):
-    """(stamp_ns, frame_id, twist (6,)) of TwistStamped bytes; rejects NaN/Inf."""
+def _twist_generic(data: bytes):
     try:
         stamp, frame, v = _TWISTS(data)
     except cdr.CdrError as exc:
@@ -397,8 +460,7 @@ def twist_from_cdr(data: bytes):
     return stamp, frame.decode(errors='replace'), _finite(v, 'twist')
 
 
-def reference_from_cdr(data: bytes):
-    """``reference_from_msg`` for the CDR bytes of a one-point MultiDOFJointTrajectory."""
+def _reference_generic(data: bytes):
     try:
         stamp, frame, names, points = _REFERENCES(data)
     except cdr.CdrError as exc:
@@ -427,16 +489,25 @@ class PoseWriter:
         self.pose = cdr.pose_stamped_encoder(frame_id)
         self.twist = cdr.twist_stamped_encoder(frame_id)
         self.reference = cdr.ReferenceEncoder(frame_id, PLATFORM_JOINT)
-        self._v7 = np.empty(7)
 
     def pose_bytes(self, stamp_ns: int, p, R) -> bytes:
-        v = self._v7
-        v[:3] = p
-        v[3:] = matrix_to_quaternion(R)
-        return self.pose.encode(stamp_ns, v)
+        t = self.pose
+        t._stamp(stamp_ns)
+        ck.put_pose(t.view, t.offset, _f64(p), _f64(R))
+        return bytes(t.buf)
 
     def twist_bytes(self, stamp_ns: int, twist) -> bytes:
         return self.twist.encode(stamp_ns, twist)
 
     def reference_bytes(self, stamp_ns: int, p, R, twist, accel) -> bytes:
-        return self.reference.encode(stamp_ns, p, matrix_to_quaternion(R), twist, accel)
+        t = self.reference
+        t._stamp(stamp_ns)
+        ck.put_pose(t.view, t.transform, _f64(p), _f64(R))
+        t._put(t.velocity, twist)
+        t._put(t.acceleration, accel)
+        return bytes(t.buf)
+
+
+def _f64(a) -> np.ndarray:
+    """``a`` as a float64 array (no copy when it is one)."""
+    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, np.float64)

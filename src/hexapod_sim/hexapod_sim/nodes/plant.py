@@ -347,7 +347,7 @@ class PlantNode(Node):
         try:
             while n & 63 or ok():
                 n += 1
-                wait = sched.update(pc(), thread_cpu())
+                wait = sched.update(pc(), thread_cpu() if sched.needs_cpu_time else 0)
                 if wait != NO_WAIT:
                     executor.spin_once(timeout_sec=wait)
                 if sched.phase == DONE:
