@@ -169,6 +169,23 @@ def test_forward_and_inverse_dynamics_round_trip(setup, with_wrench):
         assert_allclose(model.inverse_dynamics(p, R, W, Wd, wrench), f, atol=1e-9 * scale)
 
 
+def test_the_reduced_forward_dynamics_equals_pinocchios_constrained_dynamics(setup):
+    """The 6 × 6 virtual-power system (M_W Ẇ = Gᵀ (τ − rnea(q, v, a₀))) against
+    ``pin.constraintDynamics`` on the 24-DOF tree with its 18 closure rows: two algorithms."""
+    preset, model = setup
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        p, R, W, _ = random_state(preset, rng)
+        f = rng.uniform(-200.0, 200.0, 6)
+        wrench = rng.uniform(-20.0, 20.0, 6)
+        for ext in (None, wrench):
+            reduced = model._forward(p, R, W, f, ext, np.empty(6)).copy()
+            constrained = model._forward_constrained(p, R, W, f, ext, np.empty(6)).copy()
+            assert_allclose(
+                reduced, constrained, rtol=1e-11, atol=1e-11 * np.abs(constrained).max()
+            )
+
+
 def test_inverse_dynamics_equals_the_kkt_solve_with_the_constraint_jacobian(setup):
     """[Sᵀ Jcᵀ] [f; λ] = τ_tree − τ_ext (environment-verified §2.2)."""
     preset, model = setup

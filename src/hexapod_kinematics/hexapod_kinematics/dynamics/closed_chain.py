@@ -224,6 +224,7 @@ class ClosedChainModel:
         self._lw = np.zeros((N_LEGS, kern.LW_SIZE))
         self._G = np.zeros((NV, 6))
         self._MW = np.zeros((6, 6))
+        self._rhs = np.zeros(6)
         self._zero6 = np.zeros(6)
 
     # ------------------------------------------------------------------ internal fast paths
@@ -247,7 +248,23 @@ class ClosedChainModel:
         )
 
     def _forward(self, p, R, W, f, wrench, out: np.ndarray) -> np.ndarray:
-        """Forward dynamics on shape-checked arrays (``wrench`` may be None), into ``out``."""
+        """Forward dynamics on shape-checked arrays (``wrench`` may be None), into ``out``: the
+        6 × 6 reduced system (``kernels.reduced_forward``)."""
+        self._kin(2, p, R, W, self._zero6)  # a = a₀, the joint accelerations at Ẇ = 0
+        has_ext = wrench is not None
+        M = pin.crba(self.model, self.data, self._q)  # upper triangle; rnea leaves data.M alone
+        bias = pin.rnea(self.model, self.data, self._q, self._v, self._a)
+        raise_for_status(
+            kern.reduced_forward(
+                R, M, f, wrench if has_ext else self._zero6, has_ext, bias, self._geo,
+                self._lw, self._jinv, self._G, self._MW, self._tau, self._rhs, out,
+            )
+        )  # fmt: skip
+        return out
+
+    def _forward_constrained(self, p, R, W, f, wrench, out: np.ndarray) -> np.ndarray:
+        """The same by ``pin.constraintDynamics`` on the 24-DOF tree with its 18 closure rows
+        (the KKT system), the independent reference the tests hold ``_forward`` to."""
         self._kin(1, p, R, W, self._zero6)
         has_ext = wrench is not None
         raise_for_status(

@@ -348,3 +348,35 @@ def reduced_mass_matrix(M, G, MW):
             for k in range(n):
                 s += G[k, r] * MG[k, c]
             MW[r, c] = s
+
+
+@njit(cache=True)
+def reduced_forward(R, M, leg_forces, ext, has_ext, bias, geo, lw, jinv, G, MW, tau, rhs, out):
+    """Ẇ (6,) [a_C, α], base frame, from the tree's M (24, 24) (``pin.crba``, upper triangle),
+    the leg forces (6,) N and external wrench (``generalized_forces``, into ``tau``), and
+    ``bias`` = rnea(q, v, a₀) (24,), a₀ the joint accelerations at Ẇ = 0 (``kinematics`` order
+    2), at the pose of the last kinematics call.
+
+    Virtual power on the closed chain: the joint accelerations are a = G Ẇ + a₀ with G = ∂v/∂W
+    (``velocity_gradient``), and Gᵀ kills the loop-closure forces (their rows are orthogonal to
+    every closure-consistent velocity), so Gᵀ (M a + b − τ) = 0 gives the 6 × 6 system
+    M_W Ẇ = Gᵀ (τ − bias), M_W = Gᵀ M G. Exact like ``pin.constraintDynamics`` on the KKT system
+    (the tests compare the two), at half its cost here.
+    """
+    st = generalized_forces(R, leg_forces, ext, has_ext, tau)
+    if st != OK:
+        return st
+    velocity_gradient(R, geo, lw, jinv, G)
+    reduced_mass_matrix(M, G, MW)
+    n = G.shape[0]
+    for c in range(6):
+        s = 0.0
+        for k in range(n):
+            s += G[k, c] * (tau[k] - bias[k])
+        rhs[c] = s
+    st = solve6(MW, rhs, out)
+    if st != OK:
+        return st
+    if not math.isfinite(out[0] + out[1] + out[2] + out[3] + out[4] + out[5]):
+        return ERR_RESULT_NONFINITE
+    return OK
