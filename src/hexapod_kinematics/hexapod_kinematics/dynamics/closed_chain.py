@@ -376,12 +376,14 @@ class ClosedChainModel:
             from A_i).
         external_wrench : (6,) [F N, M N·m about C], base frame, applied to the platform.
 
-        Method: ``pin.constraintDynamics`` on the 24-DOF tree with the 18 spherical-joint rows
-        (a sparse Cholesky factorisation of the KKT system). It needs no explicit constraint
-        Jacobian (so no stale-``oMc`` pitfall, environment-verified §2.2) and was twice as fast
-        as the KKT ``forwardDynamics`` path there (15 µs against 31 µs); it is also a different
-        algorithm from ``inverse_dynamics`` (rnea + virtual power), so their round trip is a
-        real check.
+        Method: the 6 × 6 reduced system of the closed chain by virtual power,
+        M_W Ẇ = Gᵀ (τ − rnea(q, v, a₀)) with M_W = Gᵀ M G (``kernels.reduced_forward``; M from
+        ``pin.crba``, a₀ the joint accelerations at Ẇ = 0). ``_forward_constrained`` computes
+        the same with ``pin.constraintDynamics`` on the 24-DOF tree with its 18 closure rows (a
+        sparse Cholesky factorisation of the KKT system; no explicit constraint Jacobian, so no
+        stale-``oMc`` pitfall, environment-verified §2.2): the tests hold the two together, and
+        the forward/inverse round trip against ``inverse_dynamics`` (rnea + the projection of
+        the tree forces) checks the kinematics both rely on.
         """
         p, R = as_array(p, (3,), 'position p'), as_array(R, (3, 3), 'rotation R')
         W = as_array(W, (6,), 'twist W')
