@@ -37,7 +37,7 @@ from hexapod_kinematics.ros.params import (
     declare_tick_period_ns,
     declare_timing_mode,
 )
-from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
 
@@ -50,6 +50,8 @@ class ControllerNode(Node):
         preset = declare_robot(self)
         self.period_ns = declare_tick_period_ns(self)
         timing_mode = declare_timing_mode(self)
+        self.loop_qos = loop_subscription_qos(timing_mode)
+        self.reference_qos = loop_subscription_qos(timing_mode, reference=True)
         mode = declare(
             self,
             'controller.mode',
@@ -179,7 +181,8 @@ class ControllerNode(Node):
             (MultiDOFJointTrajectory, 'platform/reference_safe', self.on_reference),
             (JointState, 'legs/joint_states', self.on_joint_states),
         ):
-            self.create_subscription(msg_type, topic, callback, LOOP_SUB_QOS, raw=True)
+            qos = self.reference_qos if topic == 'platform/reference_safe' else self.loop_qos
+            self.create_subscription(msg_type, topic, callback, qos, raw=True)
         self.create_service(Trigger, 'controller/reset', self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
 

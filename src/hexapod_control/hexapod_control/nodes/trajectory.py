@@ -2,7 +2,8 @@
 
 Driven by ``/clock``: at plant tick k (time t_k) it publishes the references of every tick up to
 t_{k+1} not yet published, so the reference pipeline runs a tick ahead of the measurements and the
-controller has the reference of tick k in hand when it answers tick k.
+controller has the reference of tick k in hand when it answers tick k. In realtime, a clock that
+arrives late (the host was busy) skips the ticks gone by: only t_k and t_{k+1} go out.
 
 Commands: ``platform/target_pose`` (PoseStamped: a jerk-limited move), ``platform/trajectory``
 (MultiDOFJointTrajectory: waypoints with time_from_start), ``trajectory/halt`` (std_srvs/Trigger:
@@ -38,8 +39,9 @@ from hexapod_kinematics.ros.params import (
     declare,
     declare_robot,
     declare_tick_period_ns,
+    declare_timing_mode,
 )
-from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
 
@@ -51,6 +53,8 @@ class TrajectoryNode(Node):
         super().__init__('trajectory', **kwargs)
         preset = declare_robot(self)
         self.period_ns = declare_tick_period_ns(self)
+        self.realtime = declare_timing_mode(self) == 'realtime'
+        self.loop_qos = loop_subscription_qos('realtime' if self.realtime else 'lockstep')
         motion = preset.raw.get('motion') or {}
         defaults = TrajectoryLimits.from_mapping(motion) if motion else None
         try:
@@ -138,7 +142,7 @@ class TrajectoryNode(Node):
         self.status = DiagnosticStatus()
         self.pub = LoopPublisher(self, MultiDOFJointTrajectory, 'platform/reference', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'trajectory/status', COMMAND_QOS)
-        self.create_subscription(Clock, '/clock', self.on_clock, LOOP_SUB_QOS, raw=True)
+        self.create_subscription(Clock, '/clock', self.on_clock, self.loop_qos, raw=True)
         self.create_subscription(
             PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QOS
         )
@@ -159,6 +163,8 @@ class TrajectoryNode(Node):
                 if again is not None:
                     self.pub.publish(again)
         self.last_clock_tick = max(self.last_clock_tick, now_tick)
+        if self.realtime:  # behind the clock: the references of ticks gone by are no use now
+            self.next_tick = max(self.next_tick, now_tick)
         while self.next_tick <= now_tick + 1:
             self._publish_tick(self.next_tick)
             self.next_tick += 1

@@ -30,8 +30,8 @@ from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros import loop_kernels as lk
 from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
-from hexapod_kinematics.ros.params import declare, declare_robot
-from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.params import declare, declare_robot, declare_timing_mode
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
 from hexapod_kinematics.ros.tap import LoopPublisher
 
 
@@ -41,6 +41,7 @@ class DirectKinematicsObserver(Node):
     def __init__(self, **kwargs):
         super().__init__('dk_observer', **kwargs)
         self.preset = declare_robot(self)
+        self.loop_qos = loop_subscription_qos(declare_timing_mode(self))
         self.solver = DirectKinematics(
             self.preset.geometry,
             tolerance=declare(
@@ -120,7 +121,7 @@ class DirectKinematicsObserver(Node):
         self.twist_pub = LoopPublisher(self, TwistStamped, 'platform/twist_estimate', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'observer/status', COMMAND_QOS)
         self.create_subscription(
-            JointState, 'legs/joint_states', self.on_joint_states, LOOP_SUB_QOS, raw=True
+            JointState, 'legs/joint_states', self.on_joint_states, self.loop_qos, raw=True
         )
 
     def on_joint_states(self, data: bytes) -> None:

@@ -28,8 +28,18 @@ from hexapod_kinematics.path import PathSample
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
-from hexapod_kinematics.ros.params import declare, declare_robot, declare_tick_period_ns
-from hexapod_kinematics.ros.qos import COMMAND_QOS, LATCHED_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.params import (
+    declare,
+    declare_robot,
+    declare_tick_period_ns,
+    declare_timing_mode,
+)
+from hexapod_kinematics.ros.qos import (
+    COMMAND_QOS,
+    LATCHED_QOS,
+    LOOP_PUB_QOS,
+    loop_subscription_qos,
+)
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
 
@@ -40,6 +50,9 @@ class GuardNode(Node):
     def __init__(self, **kwargs):
         super().__init__('guard', **kwargs)
         preset = declare_robot(self)
+        mode = declare_timing_mode(self)
+        self.loop_qos = loop_subscription_qos(mode)
+        reference_qos = loop_subscription_qos(mode, reference=True)
         self.config = GuardConfig.from_preset(preset)
         self.period_ns = declare_tick_period_ns(self)
         g = preset.geometry
@@ -79,11 +92,11 @@ class GuardNode(Node):
             MultiDOFJointTrajectory,
             'platform/reference',
             self.on_reference,
-            LOOP_SUB_QOS,
+            reference_qos,
             raw=True,
         )
         self.create_subscription(
-            PoseStamped, 'platform/pose_estimate', self.on_pose, LOOP_SUB_QOS, raw=True
+            PoseStamped, 'platform/pose_estimate', self.on_pose, self.loop_qos, raw=True
         )
         self.create_subscription(PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS)
         self.create_service(Trigger, 'guard/reset', self.on_reset)

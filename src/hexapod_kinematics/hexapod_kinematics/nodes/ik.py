@@ -19,8 +19,8 @@ from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros import loop_kernels as lk
 from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
-from hexapod_kinematics.ros.params import declare, declare_robot
-from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.params import declare, declare_robot, declare_timing_mode
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
 from hexapod_kinematics.ros.tap import LoopPublisher
 
 
@@ -30,6 +30,7 @@ class InverseKinematicsNode(Node):
     def __init__(self, **kwargs):
         super().__init__('ik', **kwargs)
         self.preset = declare_robot(self)
+        self.loop_qos = loop_subscription_qos(declare_timing_mode(self), reference=True)
         self.geometry = self.preset.geometry
         self.status_period_ns = int(
             1e9
@@ -62,7 +63,7 @@ class InverseKinematicsNode(Node):
             MultiDOFJointTrajectory,
             'platform/reference_safe',
             self.on_reference,
-            LOOP_SUB_QOS,
+            self.loop_qos,
             raw=True,
         )
 

@@ -54,7 +54,7 @@ from hexapod_kinematics.ros.params import (
     declare_tick_period_ns,
     declare_timing_mode,
 )
-from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, LOOP_SUB_QOS
+from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
 from hexapod_kinematics.ros.tap import LoopPublisher, loop_publishers
 from hexapod_sim.plant import PlantSimulator
 from hexapod_sim.ros.markers import MarkerBuilder
@@ -86,6 +86,7 @@ class PlantNode(Node):
         preset = declare_robot(self)
         self.preset = preset
         self.mode = declare_timing_mode(self)
+        self.loop_qos = loop_subscription_qos(self.mode)
         self.period_ns = declare_tick_period_ns(self)
         recording = declare_recording(self)
         self.timing = declare_timing(self, self.mode, self.period_ns, recording is not None)
@@ -129,7 +130,7 @@ class PlantNode(Node):
             float(np.min(preset.geometry.leg_length_min)) * 0.5,
         )
         self.create_subscription(
-            JointState, 'legs/effort_command', self.on_command, LOOP_SUB_QOS, raw=True
+            JointState, 'legs/effort_command', self.on_command, self.loop_qos, raw=True
         )
         self.create_service(Trigger, 'plant/reset', self.on_reset)
 

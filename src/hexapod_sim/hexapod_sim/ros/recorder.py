@@ -259,6 +259,7 @@ class TopicRecorder:
         self._own: dict[Any, tuple[int, bool]] = {}  # topic/publisher -> (channel, stamped)
         self._skipped: set[str] = set()
         self._taps: list = []
+        self._scan: list[tuple[str, list[str]]] = []  # maintain's scan still to do
         self._closed = False
         for publisher in own:
             self.add_own(publisher)
@@ -303,43 +304,56 @@ class TopicRecorder:
         """Subscribe to every wanted topic that has a publisher now; return the new ones."""
         if self._closed:
             return []
-        own_topics = {self.writer.channel_topic(c) for c, _ in self._own.values()}
         new = []
-        for topic, types in self.node.get_topic_names_and_types():
-            if not self._wanted(topic) or topic in own_topics or topic in self._skipped:
-                continue
-            infos = self.node.get_publishers_info_by_topic(topic)
-            if not infos:  # only subscribers so far: wait for a publisher's QoS
-                continue
-            if len(types) != 1:
-                self._skip(topic, f'has several types {types}')
-                continue
-            type_name = types[0]
-            try:
-                cls = message_class(type_name)
-                type_hash = str(infos[0].topic_type_hash) or None
-                cid = self.writer.add_channel(
-                    topic,
-                    type_name,
-                    [qos_to_dict(i.qos_profile) for i in infos],
-                    type_hash=type_hash if type_hash and type_hash.startswith('RIHS') else None,
-                )
-            except (msgdefs.MessageDefinitionError, ValueError) as exc:
-                self._skip(topic, str(exc))
-                continue
-            stamped = starts_with_stamp(self.writer.definition(type_name))
-            callback = functools.partial(
-                self._on_stamped if stamped else self._on_message, self.writer.write, cid
-            )
-            qos = self.qos or recording_qos([i.qos_profile for i in infos], self.depth)
-            if self.polled:
-                callback = _never_called
-            sub = self.node.create_subscription(cls, topic, callback, qos, raw=True)
-            self._subscriptions[topic] = sub
-            if self.polled:
-                self._polled.append((sub, cid, stamped))
-            new.append(topic)
+        for topic, types in self._candidates():
+            if self._subscribe(topic, types):
+                new.append(topic)
         return new
+
+    def _candidates(self) -> list[tuple[str, list[str]]]:
+        """The graph's wanted topics not recorded yet (one graph query)."""
+        own_topics = {self.writer.channel_topic(c) for c, _ in self._own.values()}
+        return [
+            (topic, types)
+            for topic, types in self.node.get_topic_names_and_types()
+            if self._wanted(topic) and topic not in own_topics and topic not in self._skipped
+        ]
+
+    def _subscribe(self, topic: str, types: list[str]) -> bool:
+        """Record ``topic`` if it has a publisher (whose QoS the subscription adapts to)."""
+        if topic in self._subscriptions:
+            return False
+        infos = self.node.get_publishers_info_by_topic(topic)
+        if not infos:  # only subscribers so far: wait for a publisher's QoS
+            return False
+        if len(types) != 1:
+            self._skip(topic, f'has several types {types}')
+            return False
+        type_name = types[0]
+        try:
+            cls = message_class(type_name)
+            type_hash = str(infos[0].topic_type_hash) or None
+            cid = self.writer.add_channel(
+                topic,
+                type_name,
+                [qos_to_dict(i.qos_profile) for i in infos],
+                type_hash=type_hash if type_hash and type_hash.startswith('RIHS') else None,
+            )
+        except (msgdefs.MessageDefinitionError, ValueError) as exc:
+            self._skip(topic, str(exc))
+            return False
+        stamped = starts_with_stamp(self.writer.definition(type_name))
+        callback = functools.partial(
+            self._on_stamped if stamped else self._on_message, self.writer.write, cid
+        )
+        qos = self.qos or recording_qos([i.qos_profile for i in infos], self.depth)
+        if self.polled:
+            callback = _never_called
+        sub = self.node.create_subscription(cls, topic, callback, qos, raw=True)
+        self._subscriptions[topic] = sub
+        if self.polled:
+            self._polled.append((sub, cid, stamped))
+        return True
 
     def drain(self) -> int:
         """Polled mode: record every message waiting on every subscription; returns how many."""
@@ -359,16 +373,21 @@ class TopicRecorder:
         return n
 
     def maintain(self, now_ns: int) -> list[str]:
-        """Polled mode: at most once a ``discovery_period`` (``now_ns`` on any monotonic clock),
-        rescan the graph and close an old chunk; returns the topics newly subscribed."""
+        """Polled mode: rescan the graph once a ``discovery_period`` (``now_ns`` on any monotonic
+        clock) one graph query per call, so that no call costs much (a full scan is ~1-2 ms
+        here, more than a 1 kHz tick): the topic list in one call, then one candidate topic's
+        publishers per call. Returns the topics newly subscribed."""
+        if self._scan:
+            topic, types = self._scan.pop()
+            return [topic] if self._subscribe(topic, types) else []
         if now_ns < self._next_maintain:
             return []
         self._next_maintain = now_ns + self._discovery_period_ns
         if self._fixed_clock is None:
             self._now = self._ros_clock()
-        new = self.discover()
+        self._scan = self._candidates()
         self.writer.flush_if_due()
-        return new
+        return []
 
     def unmatched(self) -> list[str]:
         """Recorded topics whose subscription has no matched publisher yet: once this is empty,
