@@ -173,6 +173,44 @@ def test_bad_measurements_get_a_status_and_no_pose(observer, rclpy_context, spin
         probe.close()
 
 
+def test_a_calibrated_sensor_model_turns_readings_into_lengths(
+    node_processes, rclpy_context, spin
+):
+    """geometry.leg_offsets / geometry.sensor_gains (a calibrated preset): the observer reads
+    sensor values (length − offset) / gain and solves the direct kinematics on the lengths."""
+    offsets = [1e-3, -2e-3, 0.5e-3, 0.0, -1e-3, 1.5e-3]
+    gains = [1.0, 1.001, 0.999, 1.0, 1.0005, 0.9995]
+    node_processes.start(
+        'dk_observer',
+        [
+            'dk_observer', '--ros-args', '-r', '__ns:=/hexapod',
+            '-p', 'observer.stale_timeout:=0.0', '-p', 'observer.status_period:=0.0',
+            '-p', f'geometry.leg_offsets:={offsets}', '-p', f'geometry.sensor_gains:={gains}',
+        ],
+    )  # fmt: skip
+    probe = Probe(rclpy_context)
+    try:
+        _wait_matched(probe, spin, node_processes)
+        g = PRESET.geometry
+        for k in range(1, 6):
+            p, R = moving_pose(0.05 * k)
+            lengths = leg_lengths(g, p, R)
+            readings = (lengths - np.asarray(offsets)) / np.asarray(gains)
+            rates = np.full(6, 1e-3)
+            stamp = k * 1_000_000
+            probe.pub.publish(cv.joint_state(stamp, readings, rates, np.zeros(6)))
+            assert spin(probe.executor, lambda s=stamp: s in probe.twists, timeout=10)
+            pe, Re = cv.pose_from_msg(probe.poses[stamp].pose)
+            assert np.linalg.norm(pe - p) < 1e-9
+            assert rotation_angle_between(Re, R) < 1e-9
+            # the twist from the leg rates gain * rate
+            J = inverse_jacobian(g, pe, Re)
+            twist = cv.twist_from_msg(probe.twists[stamp].twist)
+            np.testing.assert_allclose(J @ twist, rates * np.asarray(gains), rtol=1e-9)
+    finally:
+        probe.close()
+
+
 def _js(stamp, position, names=None):
     msg = cv.joint_state(stamp, position, np.zeros(len(position)), None)
     if names is not None:

@@ -7,6 +7,12 @@ complain about most (reference/peers.md §1.1, PI_ROS_Driver issue #3).
 Conventions (DESIGN.md, "Units and frames"): leg i joins A_i (``base_points[i]``, base frame) to
 B_i (``platform_points[i]``, platform frame); a pose ``(p, R)`` maps platform coordinates to
 base coordinates, x_base = p + R x_platform; p is the position of the platform frame origin C.
+
+Leg sensors (Merlet §10.3, the 42/48-parameter calibration model): leg i's length sensor reports
+ρ_i^m, and the length |A_i B_i| is ``sensor_gains[i] · ρ_i^m + leg_offsets[i]`` (metres; with
+gain 1, "true length = reported length + offset", the DESIGN.md contract). The nominal model has
+offsets 0 and gains 1, so reported = geometric length; a calibrated preset carries the identified
+values in ``geometry.leg_offsets`` / ``geometry.sensor_gains``.
 """
 
 from __future__ import annotations
@@ -104,6 +110,9 @@ class HexapodGeometry:
     leg_length_min, leg_length_max : (6,) float, metres. Length |A_i B_i| limits.
     home_position : (3,) float, metres. Position of C at the home pose.
     home_rotation : (3, 3) float. Orientation at the home pose (platform to base).
+    leg_offsets : (6,) float, metres. Leg length when the sensor reads 0 (default 0).
+    sensor_gains : (6,) float, > 0, dimensionless. Length per unit of reading (default 1):
+        |A_i B_i| = sensor_gains[i] · reading_i + leg_offsets[i] (module docstring).
     """
 
     base_points: np.ndarray
@@ -114,6 +123,8 @@ class HexapodGeometry:
     home_rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
     shared_base_points: tuple[tuple[int, int], ...] = ()
     shared_platform_points: tuple[tuple[int, int], ...] = ()
+    leg_offsets: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(N_LEGS))
+    sensor_gains: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(N_LEGS))
 
     def __post_init__(self) -> None:
         A = _as_points(self.base_points, 'geometry.base_points')
@@ -133,6 +144,11 @@ class HexapodGeometry:
         R = np.asarray(self.home_rotation, dtype=float)
         if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-9):
             raise PresetError('geometry.home_orientation: not a rotation')
+        offsets = _as_vector(self.leg_offsets, 'geometry.leg_offsets')
+        gains = _as_vector(self.sensor_gains, 'geometry.sensor_gains', positive=True)
+        object.__setattr__(
+            self, '_identity_sensors', bool(np.all(offsets == 0.0) and np.all(gains == 1.0))
+        )
         for name, value in (
             ('base_points', A),
             ('platform_points', B),
@@ -140,6 +156,8 @@ class HexapodGeometry:
             ('leg_length_max', hi),
             ('home_position', p),
             ('home_rotation', R),
+            ('leg_offsets', offsets),
+            ('sensor_gains', gains),
         ):
             value = np.array(value, dtype=float)
             value.setflags(write=False)
@@ -149,6 +167,33 @@ class HexapodGeometry:
     def stroke(self) -> np.ndarray:
         """(6,) float, metres: leg_length_max − leg_length_min."""
         return self.leg_length_max - self.leg_length_min
+
+    @property
+    def identity_sensors(self) -> bool:
+        """True when readings are lengths (offsets 0, gains 1): the conversions are no-ops."""
+        return self._identity_sensors
+
+    def lengths_from_readings(self, readings, out: np.ndarray | None = None) -> np.ndarray:
+        """(6,) m: leg lengths |A_i B_i| from sensor readings (6,) (gain · reading + offset)."""
+        out = np.empty(N_LEGS) if out is None else out
+        np.multiply(readings, self.sensor_gains, out=out)
+        return np.add(out, self.leg_offsets, out=out)
+
+    def rates_from_readings(self, rates, out: np.ndarray | None = None) -> np.ndarray:
+        """(6,) m/s: leg rates from the sensors' rates (6,) (gain · rate)."""
+        out = np.empty(N_LEGS) if out is None else out
+        return np.multiply(rates, self.sensor_gains, out=out)
+
+    def readings_from_lengths(self, lengths, out: np.ndarray | None = None) -> np.ndarray:
+        """(6,) what the sensors read at leg lengths (6,) m: (length − offset) / gain."""
+        out = np.empty(N_LEGS) if out is None else out
+        np.subtract(lengths, self.leg_offsets, out=out)
+        return np.divide(out, self.sensor_gains, out=out)
+
+    def readings_from_rates(self, rates, out: np.ndarray | None = None) -> np.ndarray:
+        """(6,) the sensors' rates at leg rates (6,) m/s: rate / gain."""
+        out = np.empty(N_LEGS) if out is None else out
+        return np.divide(rates, self.sensor_gains, out=out)
 
     def with_limits(self, leg_length_min, leg_length_max) -> HexapodGeometry:
         """The same anchors with other leg-length limits."""
@@ -272,6 +317,8 @@ def geometry_from_mapping(data: Mapping) -> HexapodGeometry:
         shared_platform_points=_pairs(
             geometry.get('shared_platform_points'), 'geometry.shared_platform_points'
         ),
+        leg_offsets=geometry.get('leg_offsets', 0.0),
+        sensor_gains=geometry.get('sensor_gains', 1.0),
     )
 
 

@@ -178,3 +178,49 @@ def test_installed_share_dir_follows_the_ament_index(tmp_path, monkeypatch):
     assert installed_share_dir('hexapod_sim') is None
     monkeypatch.delenv('AMENT_PREFIX_PATH')
     assert installed_share_dir('hexapod_kinematics') is None
+
+
+def test_leg_sensor_model_defaults_to_readings_equal_lengths():
+    g = load_preset('inria_left_hand').geometry
+    assert g.identity_sensors
+    np.testing.assert_array_equal(g.leg_offsets, np.zeros(6))
+    np.testing.assert_array_equal(g.sensor_gains, np.ones(6))
+    rho = np.linspace(0.51, 0.56, 6)
+    np.testing.assert_array_equal(g.lengths_from_readings(rho), rho)
+    np.testing.assert_array_equal(g.readings_from_lengths(rho), rho)
+
+
+def test_a_preset_with_leg_offsets_and_gains_converts_readings_both_ways():
+    data = _raw()
+    offsets = [1e-3, -2e-3, 0.5e-3, 0.0, -1e-4, 3e-4]
+    gains = [1.0, 1.001, 0.999, 1.0, 1.0002, 0.9995]
+    data['geometry']['leg_offsets'] = offsets
+    data['geometry']['sensor_gains'] = gains
+    g = preset_from_mapping(data).geometry
+    assert not g.identity_sensors
+    rng = np.random.default_rng(3)
+    lengths = rng.uniform(0.5, 0.57, 6)
+    readings = g.readings_from_lengths(lengths)
+    # the contract: length = gain * reading + offset (gain 1: reported + offset)
+    assert_allclose(np.asarray(gains) * readings + offsets, lengths, rtol=0, atol=1e-15)
+    assert_allclose(g.lengths_from_readings(readings), lengths, rtol=0, atol=1e-15)
+    rates = rng.standard_normal(6)
+    assert_allclose(g.rates_from_readings(g.readings_from_rates(rates)), rates, rtol=1e-15)
+    out = np.empty(6)
+    assert g.lengths_from_readings(readings, out) is out  # in place, for the loop
+
+
+@pytest.mark.parametrize(
+    ('key', 'value', 'match'),
+    [
+        ('sensor_gains', [1, 1, 0, 1, 1, 1], r'geometry\.sensor_gains: every value must be > 0'),
+        ('sensor_gains', [1, 1, 1], r'geometry\.sensor_gains: needs 6 values'),
+        ('leg_offsets', [0, 0, float('nan'), 0, 0, 0], r'geometry\.leg_offsets: contains NaN'),
+        ('leg_offsets', 'a lot', r'geometry\.leg_offsets: not a number'),
+    ],
+)
+def test_bad_leg_sensor_values_name_the_field(key, value, match):
+    data = _raw()
+    data['geometry'][key] = value
+    with pytest.raises(PresetError, match=match):
+        preset_from_mapping(data)

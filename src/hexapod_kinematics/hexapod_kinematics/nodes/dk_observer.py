@@ -6,6 +6,10 @@ iterations, residual, certified radius, assembly-mode sign and the reason of any
 published at ``status_period`` (sim time) and at once on every change of verdict. A measurement
 with wrong joint names or sizes, NaN, a stamp older than the last one, or one that is stale
 against the node's clock gets a status and no pose; the node keeps running.
+
+The readings are sensor values: with a calibrated preset (``geometry.leg_offsets``,
+``geometry.sensor_gains``) they become leg lengths gain · reading + offset (rates: gain · rate)
+before the direct kinematics; with the nominal ones (0, 1) they are used as they are.
 """
 
 from __future__ import annotations
@@ -91,6 +95,10 @@ class DirectKinematicsObserver(Node):
                 60.0,
             )
         )
+        g = self.preset.geometry
+        self.sensor_model = None if g.identity_sensors else g
+        self.lengths = np.zeros(6)
+        self.rates = np.zeros(6)
         self.last_stamp = -1
         self.log = ThrottledLog(self)
         self.last_status_ns = -(1 << 62)
@@ -128,6 +136,9 @@ class DirectKinematicsObserver(Node):
                     stamp, 'rejected', f'stale measurement: {(now - stamp) * 1e-9:.3f} s old'
                 )
                 return
+        if self.sensor_model is not None:  # readings -> lengths |A_i B_i| (calibrated preset)
+            lengths = self.sensor_model.lengths_from_readings(lengths, self.lengths)
+            rates = self.sensor_model.rates_from_readings(rates, self.rates)
         code = self.solver.solve_into(lengths)
         if code != CONVERGED:
             self._fail(stamp, REASONS[code], f'direct kinematics failed: {REASONS[code]}')

@@ -3,6 +3,11 @@
 Subscribes ``platform/reference_safe`` (one-point MultiDOFJointTrajectory), publishes
 ``legs/reference`` (one-point JointTrajectory, same stamp) and ``ik/status``. A reference whose
 legs leave their stroke, or that is malformed, is reported on ``ik/status`` and not passed on.
+
+``legs/reference`` carries what the leg sensors should read (so it compares with
+``legs/joint_states``): the lengths |A_i B_i| through the preset's sensor model, (length −
+offset) / gain and rate / gain; the same numbers with the nominal model (offsets 0, gains 1). The
+stroke check is on the lengths.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ class InverseKinematicsNode(Node):
             )
         )
         self.motion = LegMotion(self.geometry)
+        self.sensor_model = None if self.geometry.identity_sensors else self.geometry
         self.encoder = cdr.LegsReferenceEncoder(LEG_NAMES)
         self.status = DiagnosticStatus()
         self.last_status_ns = -(1 << 62)
@@ -70,6 +76,10 @@ class InverseKinematicsNode(Node):
                 f'[{g.leg_length_min[i]:.6f}, {g.leg_length_max[i]:.6f}] m',
             )
             return
+        if self.sensor_model is not None:  # lengths -> sensor readings (calibrated preset)
+            rho = self.sensor_model.readings_from_lengths(rho)
+            rates = self.sensor_model.readings_from_rates(rates)
+            accelerations = self.sensor_model.readings_from_rates(accelerations)
         self.pub.publish(self.encoder.encode(stamp, rho, rates, accelerations))
         self.published += 1
         if stamp - self.last_status_ns >= self.status_period_ns:

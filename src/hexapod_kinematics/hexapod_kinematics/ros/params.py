@@ -112,7 +112,10 @@ def declare_robot(node: Node) -> RobotPreset:
 
     The preset gives the defaults; ``geometry.base_points``, ``geometry.platform_points``
     (18 floats, m) and ``limits.leg_length_min/max`` (6 floats, m) in a params file override
-    them. Clients read these four over the standard parameter services to compute the kinematics.
+    them. Clients read these four over the standard parameter services to compute the kinematics,
+    with ``geometry.leg_offsets`` (6 floats, m) and ``geometry.sensor_gains`` (6): the length of
+    leg i is gain_i · (its reading on ``legs/joint_states``) + offset_i (0 and 1 unless the preset
+    is a calibrated one).
     """
     name = declare(
         node,
@@ -152,6 +155,19 @@ def declare_robot(node: Node) -> RobotPreset:
         g.home_position.tolist(),
         '3 floats: position of the platform origin C at the home pose, metres',
     )
+    offsets = declare(
+        node,
+        'geometry.leg_offsets',
+        g.leg_offsets.tolist(),
+        '6 floats: leg length when its sensor reads 0, metres (length = gain * reading + offset)',
+    )
+    gains = declare(
+        node,
+        'geometry.sensor_gains',
+        g.sensor_gains.tolist(),
+        '6 floats: leg-length sensor gains, metres per metre read (length = gain * reading + '
+        'offset)',
+    )
     geometry = HexapodGeometry(
         base_points=base,
         platform_points=platform,
@@ -161,6 +177,8 @@ def declare_robot(node: Node) -> RobotPreset:
         home_rotation=g.home_rotation,
         shared_base_points=g.shared_base_points,
         shared_platform_points=g.shared_platform_points,
+        leg_offsets=offsets,
+        sensor_gains=gains,
     )
     check_home_inside_limits(geometry)
     return dataclasses.replace(preset, geometry=geometry)
