@@ -8,11 +8,13 @@ The nodes are built in this process (real rclpy nodes on a private domain, nothi
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from rcl_interfaces.msg import ParameterType
 from rclpy.parameter import Parameter
 
 from hexapod_control.graph import GRAPH
+from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.ros.params import ConfigError
 
 RUNTIME_CHANGEABLE = {('controller', 'controller.mode')}
@@ -24,6 +26,7 @@ FREE_STRINGS = {
     'recording.directory',
     'plant.trace_path',
     'plant.summary_path',
+    'plant.true.preset',  # the machine as built: a preset name or a path
 }
 """String parameters that are names or paths, not a choice among fixed values."""
 NUMERIC = (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE)
@@ -106,3 +109,27 @@ def test_a_number_outside_its_range_names_the_parameter(rclpy_context):
         _build(spec, rclpy_context, [Parameter('controller.bandwidth', value=1e6)])
     with pytest.raises(ConfigError, match=r'controller\.bandwidth'):
         _build(spec, rclpy_context, [Parameter('controller.bandwidth', value=float('nan'))])
+
+
+_B = load_preset('inria_left_hand').geometry.platform_points
+RAISED = (_B + np.array([0.0, 0.0, 0.1])).ravel().tolist()
+"""Platform joints 10 cm higher: every leg beyond its stroke at the home pose."""
+
+
+@pytest.mark.parametrize(
+    ('param', 'value', 'match'),
+    [
+        ('plant.true.base_points', [0.0] * 17, r'plant\.true\.base_points: needs 6 points'),
+        ('plant.true.sensor_gains', [1.0, 1.0, -1.0, 1.0, 1.0, 1.0], r'plant\.true\.sensor_gains'),
+        ('plant.true.platform_points', RAISED, r'plant\.true\.\*: the machine as built: .*leg 1'),
+        ('plant.true.preset', 'no_such_robot', r'plant\.true\.preset: config file'),
+        ('plant.tracker.rate', 300.0, r'plant\.tracker\.rate = 300 Hz must divide'),
+        ('plant.tracker.noise_position', -1e-6, r'plant\.tracker\.noise_position'),
+    ],
+)
+def test_the_machine_as_built_and_the_tracker_refuse_bad_values(
+    rclpy_context, tmp_path, param, value, match
+):
+    spec = next(s for s in GRAPH if s.name == 'plant')
+    with pytest.raises(ConfigError, match=match):
+        _build(spec, rclpy_context, [Parameter(param, value=value)], tmp_path / 'x.mcap')

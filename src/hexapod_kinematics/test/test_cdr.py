@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import PoseStamped, Transform, Twist, TwistStamped
+from geometry_msgs.msg import (
+    PoseStamped,
+    PoseWithCovarianceStamped,
+    Transform,
+    Twist,
+    TwistStamped,
+)
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
@@ -76,6 +82,29 @@ def test_pose_and_twist(frame):
     np.testing.assert_array_equal(cdr.read_twist_stamped(serialize_message(t))[2], v6)
     back = deserialize_message(cdr.twist_stamped_encoder(frame).encode(7, v6), TwistStamped)
     assert [back.twist.linear.x, back.twist.angular.z] == [v6[0], v6[5]]
+
+
+def test_pose_with_covariance_encoder_is_read_back_by_rclpy():
+    values = RNG.standard_normal(43)
+    enc = cdr.pose_with_covariance_encoder('hexapod_base')
+    back = deserialize_message(enc.encode(3_000_000_007, values), PoseWithCovarianceStamped)
+    assert back.header.frame_id == 'hexapod_base'
+    assert back.header.stamp.sec == 3 and back.header.stamp.nanosec == 7
+    pose = back.pose.pose
+    got = [pose.position.x, pose.position.y, pose.position.z]
+    got += [pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w]
+    np.testing.assert_array_equal(got, values[:7])
+    np.testing.assert_array_equal(np.asarray(back.pose.covariance), values[7:])
+    m = PoseWithCovarianceStamped()
+    m.header.frame_id = 'hexapod_base'
+    _stamp(m.header.stamp, 3_000_000_007)
+    m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z = values[:3]
+    o = m.pose.pose.orientation
+    o.x, o.y, o.z, o.w = values[3:7]
+    m.pose.covariance = values[7:].tolist()
+    r = cdr.Reader(serialize_message(m))  # the same layout (padding bytes may differ)
+    assert r.header() == (3_000_000_007, b'hexapod_base')
+    np.testing.assert_array_equal(r.f64s(43), values)
 
 
 def test_clock():

@@ -155,7 +155,8 @@ class PlantSimulator:
 
     Parameters
     ----------
-    preset : RobotPreset
+    preset : RobotPreset, the machine as built: its geometry (anchors, leg offsets, sensor
+        gains) is what the dynamics, the end stops and the sensors use.
     config : PlantConfig, optional. Default ``PlantConfig.from_preset(preset)``.
 
     Not thread-safe; one instance per simulated robot.
@@ -166,7 +167,8 @@ class PlantSimulator:
         self.config = PlantConfig.from_preset(preset) if config is None else config
         cfg = self.config
         self.model = ClosedChainModel(preset, payload=cfg.payload, gravity=cfg.gravity)
-        self.sensors = LegSensors(cfg.sensors)
+        g = preset.geometry  # the machine as built: its sensors' offsets and gains too
+        self.sensors = LegSensors(cfg.sensors, g.leg_offsets, g.sensor_gains)
         self._dt = cfg.dt
         self._rk4 = cfg.integrator == 'rk4'
         self._friction = cfg.has_friction
@@ -398,7 +400,8 @@ class PlantSimulator:
 
     # ------------------------------------------------------------------ sensors
     def measure(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(lengths (6,) m, rates (6,) m/s, applied forces (6,) N) through the sensor model.
+        """(lengths (6,) m, rates (6,) m/s, applied forces (6,) N) through the sensor model: the
+        readings (|A_i B_i| − leg_offsets) / sensor_gains of the preset's geometry, rates / gains.
 
         Applied force: the axial actuator force of the last step (see ``applied_forces``).
         """

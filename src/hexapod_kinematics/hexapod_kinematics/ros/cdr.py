@@ -322,6 +322,13 @@ def twist_stamped_encoder(frame_id: str) -> Vector7Encoder:
     return Vector7Encoder(frame_id, 6)
 
 
+def pose_with_covariance_encoder(frame_id: str) -> Vector7Encoder:
+    """geometry_msgs/PoseWithCovarianceStamped: 43 floats, the pose (position, quaternion) then
+    the 6x6 covariance row-major (x, y, z, rotation about x, y, z), contiguous after the
+    header."""
+    return Vector7Encoder(frame_id, 43)
+
+
 # --- trajectory_msgs/MultiDOFJointTrajectory (the platform reference) ----------------------------
 
 

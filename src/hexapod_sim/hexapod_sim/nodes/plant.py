@@ -2,10 +2,16 @@
 
 Every tick k (t_k = k / timing.rate) it publishes ``/clock``, ``legs/joint_states`` (measured leg
 lengths m, rates m/s, applied forces N; names leg_1..leg_6; stamp t_k) and
-``platform/pose_truth``; it subscribes ``legs/effort_command`` (the controller's forces, stamped
-with the measurement they answer) and integrates [t_k, t_k+1] with the command answering tick k
-as soon as it arrives. ``/diagnostics`` carries the rate, loop latency (p50/p99/max), deadline
-misses (in total and outside VM stalls); ``visualization/markers`` shows the machine.
+``platform/pose_truth`` (and, with ``plant.tracker.rate`` > 0, ``platform/pose_measured``: the
+simulated pose tracker, ``hexapod_sim.ros.tracker``); it subscribes ``legs/effort_command``
+(the controller's forces, stamped with the measurement they answer) and integrates
+[t_k, t_k+1] with the command answering tick k as soon as it arrives. ``/diagnostics``
+carries the rate, loop latency (p50/p99/max), deadline misses (in total and outside VM stalls);
+``visualization/markers`` shows the machine.
+
+The machine as built (``plant.true.*``: anchors, leg-sensor offsets and gains; default the
+nominal ``geometry.*``) is what the plant simulates and measures; every other node keeps the
+geometry it believes.
 
 Timing (``timing.mode``, ``realtime`` or ``lockstep``, with a start handshake and a realtime
 warm-up) is ``hexapod_sim.scheduler.TickScheduler``; this node is its ``TickIO``: it measures,
@@ -62,7 +68,10 @@ from hexapod_sim.ros.plant_params import (
     declare_plant,
     declare_recording,
     declare_timing,
+    declare_tracker,
+    declare_true_machine,
 )
+from hexapod_sim.ros.tracker import TrackerOutput
 from hexapod_sim.scheduler import DONE, NO_WAIT, TickScheduler
 
 pc = time.perf_counter_ns
@@ -87,7 +96,9 @@ class PlantNode(Node):
         self.timing = declare_timing(self, self.mode, self.period_ns, recording is not None)
         self.outputs = declare_outputs(self)
         config, p0, R0 = declare_plant(self, preset, self.period_ns)
-        self.sim = PlantSimulator(preset, config)
+        machine = declare_true_machine(self, preset)  # the machine as built (plant.true.*)
+        tracker = declare_tracker(self, self.period_ns)
+        self.sim = PlantSimulator(machine, config)
         self.sim.reset(p0, R0)
         self.scheduler = TickScheduler(self.timing, self)
         self.stats = self.scheduler.stats
@@ -117,9 +128,10 @@ class PlantNode(Node):
         self.truth_pub = self.create_publisher(PoseStamped, 'platform/pose_truth', LOOP_PUB_QOS)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', COMMAND_QOS)
         self.markers_pub = self.create_publisher(MarkerArray, 'visualization/markers', COMMAND_QOS)
+        self.tracker = TrackerOutput(self, tracker, self.period_ns) if tracker.enabled else None
         self.markers = MarkerBuilder(
-            preset.geometry.base_points,
-            preset.geometry.platform_points,
+            machine.geometry.base_points,
+            machine.geometry.platform_points,
             float(preset.limits.get('leg_radius', 0.01)),
             float(np.min(preset.geometry.leg_length_min)) * 0.5,
         )
@@ -162,7 +174,8 @@ class PlantNode(Node):
             writer,
             namespace=self.get_namespace().strip('/') or None,
             clock=lambda: self.sim_time_ns,
-            own=(self.clock_pub, self.js_pub, self.truth_pub, self.diag_pub, self.markers_pub),
+            own=(self.clock_pub, self.js_pub, self.truth_pub, self.diag_pub, self.markers_pub)
+            + ((self.tracker.publisher,) if self.tracker is not None else ()),
             depth=RECORD_DEPTH,
             polled=True,
         )
@@ -204,6 +217,10 @@ class PlantNode(Node):
         self._send(
             self.truth_pub, self.writer.pose_bytes(t_ns, self.sim.position, self.sim.rotation)
         )
+        if self.tracker is not None:
+            data = self.tracker.sample(k, t_ns, self.sim.position, self.sim.rotation)
+            if data is not None:
+                self._send(self.tracker.publisher, data)
         if self.outputs.markers_period_ns and t_ns >= self.next_markers_ns:
             self.next_markers_ns = t_ns + self.outputs.markers_period_ns
             self._send(

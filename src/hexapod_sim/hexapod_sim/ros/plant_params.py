@@ -1,5 +1,5 @@
 """The plant node's parameters: declared with descriptors and units, read once into its cores
-(``scheduler.TimingConfig``, ``plant.PlantConfig``)."""
+(``scheduler.TimingConfig``, ``plant.PlantConfig``, the machine as built, ``TrackerConfig``)."""
 
 from __future__ import annotations
 
@@ -8,12 +8,17 @@ import dataclasses
 import numpy as np
 from rclpy.node import Node
 
-from hexapod_kinematics.geometry import RobotPreset
+from hexapod_kinematics.geometry import (
+    PresetError,
+    RobotPreset,
+    check_home_inside_limits,
+    load_preset,
+)
 from hexapod_kinematics.ros.params import ConfigError, declare
 from hexapod_kinematics.rotations import euler_zxz_to_matrix
 from hexapod_sim.plant import INTEGRATORS, PlantConfig
 from hexapod_sim.scheduler import TimingConfig
-from hexapod_sim.sensors import SensorConfig
+from hexapod_sim.sensors import SensorConfig, SensorConfigError, TrackerConfig
 
 COMPRESSIONS = ('zstd', 'lz4', 'none')
 
@@ -220,3 +225,108 @@ def declare_recording(node: Node) -> tuple[str, str, str] | None:
             node, 'recording.compression', 'zstd', 'MCAP chunk compression', choices=COMPRESSIONS
         ),
     )
+
+
+def declare_true_machine(node: Node, preset: RobotPreset) -> RobotPreset:
+    """``plant.true.*``: the machine as built, which the plant simulates (dynamics, end stops,
+    sensors) while every other node keeps the geometry it believes (``geometry.*``).
+
+    Defaults: the geometry of ``plant.true.preset`` when given (a preset file, e.g. one written
+    by ``perturb-preset``), else this node's ``geometry.*`` (the nominal machine: offsets 0,
+    gains 1). Returns ``preset`` with the true geometry (inertias and limits unchanged).
+    """
+    path = declare(
+        node,
+        'plant.true.preset',
+        '',
+        'a preset (name or path) whose geometry is the machine as built: the defaults of '
+        'plant.true.* (empty: geometry.*, the nominal machine)',
+    )
+    try:
+        source = load_preset(path).geometry if path else preset.geometry
+    except PresetError as exc:
+        raise ConfigError(f'plant.true.preset: {exc}') from None
+    base = declare(
+        node,
+        'plant.true.base_points',
+        source.base_points.ravel().tolist(),
+        '18 floats: (x, y, z) of A_1..A_6 of the machine as built, m, base frame',
+    )
+    platform = declare(
+        node,
+        'plant.true.platform_points',
+        source.platform_points.ravel().tolist(),
+        '18 floats: (x, y, z) of B_1..B_6 of the machine as built, m, platform frame',
+    )
+    offsets = declare(
+        node,
+        'plant.true.leg_offsets',
+        source.leg_offsets.tolist(),
+        '6 floats, m: true leg length = gain * reported length + offset (gain 1: reported + '
+        'offset)',
+    )
+    gains = declare(
+        node,
+        'plant.true.sensor_gains',
+        source.sensor_gains.tolist(),
+        '6 floats > 0: leg sensor gains, reported length = (true length - offset) / gain',
+    )
+    try:
+        true = dataclasses.replace(
+            preset.geometry,
+            base_points=base,
+            platform_points=platform,
+            leg_offsets=offsets,
+            sensor_gains=gains,
+        )
+    except PresetError as exc:
+        raise ConfigError(str(exc).replace('geometry.', 'plant.true.')) from None
+    try:
+        check_home_inside_limits(true)
+    except PresetError as exc:
+        raise ConfigError(f'plant.true.*: the machine as built: {exc}') from None
+    return dataclasses.replace(preset, geometry=true)
+
+
+def declare_tracker(node: Node, period_ns: int) -> TrackerConfig:
+    """``plant.tracker.*``: the simulated external pose tracker on ``platform/pose_measured``."""
+    try:
+        config = TrackerConfig(
+            rate=declare(
+                node,
+                'plant.tracker.rate',
+                0.0,
+                'pose tracker samples per second on platform/pose_measured, Hz (0: off); a '
+                'whole number of ticks apart',
+                0.0,
+                1e5,
+            ),
+            noise_position=declare(
+                node,
+                'plant.tracker.noise_position',
+                0.0,
+                'tracker position noise, standard deviation of each coordinate, m',
+                0.0,
+                1.0,
+            ),
+            noise_orientation=declare(
+                node,
+                'plant.tracker.noise_orientation',
+                0.0,
+                'tracker orientation noise, standard deviation about each base axis, rad',
+                0.0,
+                1.0,
+            ),
+            position_only=declare(
+                node,
+                'plant.tracker.position_only',
+                False,
+                'a tracker without orientation (identity quaternion, orientation variances 1e9)',
+            ),
+            seed=declare(node, 'plant.tracker.seed', 0, 'tracker noise seed', 0, 2**31 - 1),
+        )
+        if config.enabled:
+            config.every(period_ns)
+    except SensorConfigError as exc:
+        raise ConfigError(str(exc)) from None
+    return config
