@@ -3,7 +3,7 @@
 <package format="3">
   <name>hexapod_sim</name>
   <version>0.1.0</version>
-  <description>The simulated 6-UPS plant (integrators, friction, saturation, end stops, sensors) on the machine model of hexapod_kinematics, MCAP recorder, replay and report; nodes plant, replay.</description>
+  <description>The simulated 6-UPS plant (integrators, friction, saturation, end stops, sensors) on the machine model of hexapod_kinematics, the machine as built and a pose tracker, MCAP recorder, replay, report and kinematic calibration; nodes plant, replay.</description>
   <maintainer email="hexapod@example.org">hexapod developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -17,6 +17,7 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- From PyPI, not rosdep (pip installs them; the Dockerfile too). pip: numba mcap mcap-ros2-support -->

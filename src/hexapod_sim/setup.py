@@ -20,8 +20,8 @@ setup(
     maintainer_email='hexapod@example.org',
     description=(
         'The simulated 6-UPS plant (integrators, friction, saturation, end stops, sensors) on '
-        'the machine model of hexapod_kinematics, MCAP recorder, replay and report; nodes '
-        'plant, replay.'
+        'the machine model of hexapod_kinematics, the machine as built and a pose tracker, MCAP '
+        'recorder, replay, report and kinematic calibration; nodes plant, replay.'
     ),
     license='Apache-2.0',
     entry_points={
@@ -29,6 +29,9 @@ setup(
             'plant = hexapod_sim.nodes.plant:main',
             'replay = hexapod_sim.nodes.replay:main',
             'report = hexapod_sim.report:main',
+            'calibrate = hexapod_sim.calibration.cli:calibrate_main',
+            'calibration-poses = hexapod_sim.calibration.cli:poses_main',
+            'perturb-preset = hexapod_sim.calibration.cli:perturb_main',
         ],
     },
 )
