@@ -1,4 +1,4 @@
-# hexapod: the two commands are `make demo` and `make test` (plus `make bench`).
+# hexapod: the two commands are `make demo` and `make test` (plus `make bench`, `make calibrate-demo`).
 # Everything a fresh machine needs is installed by `make setup`, which the others call first.
 
 SHELL := /bin/bash
@@ -12,7 +12,8 @@ STAMP := $(VENV)/.installed
 COLCON_STAMP := $(COLCON_VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: setup setup-colcon test unit system lint format demo bench bench-quick colcon clean lock
+.PHONY: setup setup-colcon test unit system lint format demo calibrate-demo bench bench-quick colcon \
+        clean lock
 
 setup: $(STAMP)
 
@@ -58,6 +59,11 @@ colcon: setup setup-colcon
 
 demo: setup
 	$(PY) -m hexapod_control.demo
+
+# Calibrate a seeded machine (±0.5 mm joints, ±1 mm leg offsets) from its own log, then run the
+# demo trajectory with the nominal and the calibrated preset (README "Calibrating a machine").
+calibrate-demo: setup
+	$(PY) -m hexapod_sim.calibration.demo
 
 bench: setup
 	$(PY) bench/run_all.py

@@ -85,7 +85,7 @@ def split_holdout(poses: PoseSet, fraction: float, seed: int) -> tuple[np.ndarra
 
 
 def _um(x: float) -> str:
-    return 'n/a' if x is None or not math.isfinite(x) else f'{x * 1e6:.3f}'
+    return 'n/a' if x is None or not math.isfinite(x) else f'{x * 1e6:.3g}'
 
 
 def _length(x: float) -> str:

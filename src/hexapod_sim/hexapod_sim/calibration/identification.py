@@ -211,8 +211,8 @@ class Observability:
 
     n_parameters, rank; singular_values (n_parameters,) descending (zeros beyond the rows);
     condition σ_max/σ_min (inf when rank deficient); o1 Borm-Menq's O_1 (0 when deficient);
-    noise_amplification σ_min²/σ_max; n_poses; unobservable: one description per direction of
-    the null space (empty when of full rank).
+    noise_amplification σ_min²/σ_max (0 when deficient); n_poses; unobservable: one description
+    per direction of the null space (empty when of full rank).
     """
 
     n_parameters: int
@@ -287,7 +287,7 @@ def observability(
         singular_values=sv,
         condition=float(smax / sv[-1]) if full else math.inf,
         o1=float(np.exp(np.mean(np.log(sv))) / math.sqrt(n_poses)) if full else 0.0,
-        noise_amplification=float(sv[-1] ** 2 / smax) if smax > 0.0 else 0.0,
+        noise_amplification=float(sv[-1] ** 2 / smax) if full else 0.0,
         n_poses=n_poses,
         unobservable=() if full else describe_null_space(null, names, known),
     )
