@@ -73,3 +73,11 @@
     recording.enabled: true           # MCAP of every topic of the namespace, /clock, /diagnostics
     recording.directory: runs         # runs/<UTC stamp>.mcap unless recording.path is set
     # payload.mass, payload.com: the true payload (kg, m); actuator.*, sensors.*: see the node
+    plant.tracker.rate: 0.0           # Hz, the simulated laser tracker on platform/pose_measured
+                                      # (0: off; a whole number of ticks apart)
+    plant.tracker.noise_position: 0.0     # m, standard deviation of each coordinate
+    plant.tracker.noise_orientation: 0.0  # rad, standard deviation about each base axis
+    plant.tracker.position_only: false    # no orientation (identity quaternion, variance 1e9)
+    # plant.true.preset (a preset file), plant.true.base_points / platform_points (18 floats, m),
+    # plant.true.leg_offsets (6, m), plant.true.sensor_gains (6): the machine as built, which the
+    # plant simulates (default: geometry.*); README "Calibrating a machine"

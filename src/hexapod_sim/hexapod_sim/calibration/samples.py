@@ -210,7 +210,8 @@ def read_static_poses(
     if not P:
         raise CalibrationError(
             f'{path}: no static pose: {rests} rests of the legs (rates < {rate_threshold:g} m/s), '
-            f'none with {min_samples} tracker samples after a settle time of {settle:g} s'
+            f'none with {min_samples} tracker samples after a settle time of {settle:g} s (with '
+            'noisy leg rates, raise the rate threshold; the program must rest at each pose)'
         )
     poses = PoseSet(np.array(P), np.array(Rs), np.array(oriented), np.array(rho))
     return StaticPoses(poses, tuple(windows), rests, int(tt.size), duration_s)
