@@ -374,3 +374,11 @@ def test_recalibrating_a_48_parameter_preset_with_42_keeps_its_gains(design12):
     assert_allclose(c.geometry.sensor_gains, true.sensor_gains, rtol=0, atol=0)
     assert np.abs(c.geometry.leg_offsets - true.leg_offsets).max() < 1e-9
     assert np.abs(c.geometry.base_points - true.base_points).max() < 1e-9
+
+
+def test_a_log_without_rests_long_enough_is_refused_with_the_reason(tmp_path, design12, capsys):
+    P, Rs = design12
+    log = write_log(tmp_path / 'short.mcap', NOMINAL, P, Rs, rest=0.05)  # < the 0.1 s settle
+    assert calibrate_main([str(log)]) == 2
+    err = capsys.readouterr().err
+    assert f'no static pose: {len(P)} rests' in err and 'settle time of 0.1 s' in err
