@@ -3,6 +3,11 @@
 Subscribes ``platform/reference_safe`` (one-point MultiDOFJointTrajectory), publishes
 ``legs/reference`` (one-point JointTrajectory, same stamp) and ``ik/status``. A reference whose
 legs leave their stroke, or that is malformed, is reported on ``ik/status`` and not passed on.
+
+``legs/reference`` carries what the leg sensors should read (so it compares with
+``legs/joint_states``): the lengths |A_i B_i| through the preset's sensor model, (length −
+offset) / gain and rate / gain; the same numbers with the nominal model (offsets 0, gains 1). The
+stroke check is on the lengths.
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ class InverseKinematicsNode(Node):
             )
         )
         self.motion = LegMotion(self.geometry)
+        self.sensor_model = None if self.geometry.identity_sensors else self.geometry
         self.encoder = cdr.LegsReferenceEncoder(LEG_NAMES)
         g = self.geometry
         ref = cdr.ReferenceEncoder(cv.BASE_FRAME, cv.PLATFORM_JOINT)  # the layout read
@@ -68,6 +74,9 @@ class InverseKinematicsNode(Node):
         )
 
     def on_reference(self, data: bytes) -> None:
+        if self.sensor_model is not None:  # a calibrated preset: readings from the lengths
+            self._on_reference_generic(data)
+            return
         code, stamp, leg = lk.leg_references(lk.as_bytes_view(data), *self._kernel_args)
         if code == 0:
             self._passed(stamp, bytes(self.encoder.buf))
@@ -88,6 +97,10 @@ class InverseKinematicsNode(Node):
         if outside.size:
             self._outside(stamp, int(outside[0]), rho)
             return
+        if self.sensor_model is not None:  # lengths -> sensor readings (calibrated preset)
+            rho = self.sensor_model.readings_from_lengths(rho)
+            rates = self.sensor_model.readings_from_rates(rates)
+            accelerations = self.sensor_model.readings_from_rates(accelerations)
         self._passed(stamp, self.encoder.encode(stamp, rho, rates, accelerations))
 
     def _outside(self, stamp: int, i: int, rho: np.ndarray) -> None:
