@@ -101,23 +101,28 @@ def test_payload_mismatch_of_20_percent_stays_within_100um(graph):
     assert m['position_error_max_m'] <= 500e-6, m
 
 
-def test_two_lockstep_runs_give_the_same_effort_stream(graph):
+def test_lockstep_gives_the_same_effort_stream_in_every_layout(graph):
+    """Lockstep is deterministic: one process per node, the split (plant | controller stack,
+    pinned to a core each) and the composed layout give the same commands, bit for bit."""
+    layouts = ('processes', 'split', 'composed')
     logs = []
-    for i in range(2):
+    for layout in layouts:
         logs.append(
             graph.start(
-                program='demo_program.yaml', duration=2.5, without=('guard',), name=f'det{i}'
+                program='demo_program.yaml', duration=2.5, layout=layout, name=f'det_{layout}'
             )
         )
-        assert graph.wait() == 0
+        assert graph.wait() == 0, graph.processes.output(graph.current_name)[-3000:]
     streams = []
     for log in logs:
         cmds = _messages(log, '/hexapod/legs/effort_command')
-        streams.append({cv.stamp_to_ns(c.header.stamp): np.asarray(c.effort) for c in cmds})
-    a, b = streams
-    assert len(a) >= 2500 and set(a) == set(b)
-    worst = max(np.abs(a[s] - b[s]).max() for s in a)
-    assert worst <= 1e-9, f'the runs differ by {worst} N'
+        streams.append({cv.stamp_to_ns(c.header.stamp): tuple(c.effort) for c in cmds})
+    a = streams[0]
+    assert len(a) >= 2500
+    for layout, b in zip(layouts[1:], streams[1:], strict=True):
+        assert set(a) == set(b), layout
+        differ = [s for s in a if a[s] != b[s]]
+        assert not differ, f'{layout}: {len(differ)} commands differ from processes'
     assert max(np.abs(v).max() for v in a.values()) > 1.0  # a real stream, not zeros
 
 

@@ -1,20 +1,25 @@
-"""``bringup``: run the whole graph from a venv, as separate processes or composed in one process.
+"""``bringup``: run the whole graph from a venv: one process per node, composed in one process, or
+split in two (the machine side and the controller stack).
 
-    bringup [--layout processes|composed] [--executor events|single]
+    bringup [--layout processes|composed|split] [--executor events|single] [--pin auto|none]
             [--params-file config/hexapod.yaml] [--namespace hexapod]
             [--nodes a,b,...] [--without guard] [--set node:param=value ...]
 
 ``processes`` (default) is what ``ros2 run`` / ``ros2 launch`` give: one process per node, one
 params file, SIGINT/SIGTERM forwarded, children reaped, a node that fails is reported and stops
 the graph. ``composed`` puts the same node classes in one process on one executor (like a ROS 2
-component container); the plant's loop drives it. Either way the graph ends when the plant ends
-(its ``timing.duration``) or on SIGINT. ROS installs use ``ros2 launch hexapod_control
+component container); the plant's loop drives it. ``split`` is how a real installation runs: the
+plant (the machine-side driver, with its recorder) in one process and the controller stack
+(trajectory, guard, ik, dk_observer, controller) composed in another, each pinned to a core of
+its own where the machine has two or more (``--pin``). Either way the graph ends when the plant
+ends (its ``timing.duration``) or on SIGINT. ROS installs use ``ros2 launch hexapod_control
 hexapod.launch.py``, which reads the same node list (``hexapod_control.graph``).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import signal
 import subprocess
@@ -32,11 +37,38 @@ from hexapod_kinematics.ros.params import ConfigError
 
 WITHOUT_GUARD_REMAP = 'platform/reference_safe:=platform/reference'
 """Without the guard, ik and controller read the trajectory's reference directly."""
+LAYOUTS = ('processes', 'composed', 'split')
+
+
+@dataclasses.dataclass(frozen=True)
+class ProcessPlan:
+    """One child process of the graph: the nodes it runs (composed if more than one) and the
+    cores it is pinned to (None: wherever the OS puts it)."""
+
+    name: str
+    specs: tuple[NodeSpec, ...]
+    cpus: frozenset[int] | None = None
+
+
+def plan_processes(layout: str, specs: tuple[NodeSpec, ...], pin: str = 'auto'):
+    """The processes of a ``processes`` or ``split`` layout."""
+    if layout == 'processes':
+        return [ProcessPlan(s.name, (s,)) for s in specs]
+    plant = tuple(s for s in specs if s.drives_time)
+    stack = tuple(s for s in specs if not s.drives_time)
+    cores = sorted(os.sched_getaffinity(0))
+    pinned = pin == 'auto' and len(cores) >= 2
+    out = []
+    if stack:
+        out.append(ProcessPlan('stack', stack, frozenset(cores[1:]) if pinned else None))
+    if plant:
+        out.append(ProcessPlan('plant', plant, frozenset(cores[:1]) if pinned else None))
+    return out
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='bringup', description=__doc__.split('\n\n')[0])
-    p.add_argument('--layout', choices=('processes', 'composed'), default='processes')
+    p.add_argument('--layout', choices=LAYOUTS, default='processes')
     p.add_argument('--executor', choices=EXECUTORS, default='events')
     p.add_argument(
         '--params-file',
@@ -53,6 +85,13 @@ def _parser() -> argparse.ArgumentParser:
         metavar='NODE:PARAM=VALUE',
         help="parameter override for one node ('*' for all), e.g. plant:timing.mode=lockstep",
     )
+    p.add_argument(
+        '--pin',
+        choices=('auto', 'none'),
+        default='auto',
+        help='split layout: pin the plant and the stack to a core each (auto: if >= 2 cores)',
+    )
+    p.add_argument('--extra-params', action='append', default=[], help=argparse.SUPPRESS)
     return p
 
 
@@ -98,9 +137,23 @@ def _node_ros_args(spec: NodeSpec, specs, params: list[Path], namespace: str) ->
     return args
 
 
-def run_processes(specs, params: list[Path], namespace: str, executor: str) -> int:
-    """One process per node; returns the graph's exit code (0 when the plant ended normally)."""
-    bin_dir = Path(sys.prefix) / 'bin'
+def _command(plan: ProcessPlan, specs, params: list[Path], namespace: str, executor: str):
+    if len(plan.specs) > 1:  # a composed group: this launcher, for those nodes
+        cmd = [sys.executable, '-m', 'hexapod_control.bringup', '--layout', 'composed']
+        cmd += ['--nodes', ','.join(s.name for s in plan.specs), '--namespace', namespace]
+        cmd += ['--executor', executor, '--params-file', str(params[0])]
+        for extra in params[1:]:
+            cmd += ['--extra-params', str(extra)]
+        return cmd
+    (spec,) = plan.specs
+    exe = Path(sys.prefix) / 'bin' / spec.executable
+    cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', spec.module]
+    return [*cmd, '--executor', executor, *_node_ros_args(spec, specs, params, namespace)]
+
+
+def run_processes(plans, specs, params: list[Path], namespace: str, executor: str) -> int:
+    """One child process per plan; returns the graph's exit code (0 when the plant ended
+    normally)."""
     procs: dict[str, subprocess.Popen] = {}
     stopping = False
 
@@ -114,12 +167,15 @@ def run_processes(specs, params: list[Path], namespace: str, executor: str) -> i
     old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
     try:
-        for spec in specs:
-            exe = bin_dir / spec.executable
-            cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', spec.module]
-            cmd += ['--executor', executor]
-            cmd += _node_ros_args(spec, specs, params, namespace)
-            procs[spec.name] = subprocess.Popen(cmd, env=dict(os.environ))
+        for plan in plans:
+            cpus = plan.cpus
+            procs[plan.name] = subprocess.Popen(
+                _command(plan, specs, params, namespace, executor),
+                env=dict(os.environ),
+                preexec_fn=(lambda c=cpus: os.sched_setaffinity(0, c)) if cpus else None,
+            )
+            if cpus:
+                print(f'[bringup] {plan.name} pinned to cpu {sorted(cpus)}', flush=True)
         while True:
             finished = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
             failed = {n: rc for n, rc in finished.items() if rc not in (0, -signal.SIGINT)}
@@ -180,10 +236,12 @@ def main(argv=None) -> int:
         return 2
     if extra is not None:
         params.append(extra)
+    params += [Path(p) for p in args.extra_params]
     try:
         if args.layout == 'composed':
             return run_composed(specs, params, args.namespace, args.executor)
-        return run_processes(specs, params, args.namespace, args.executor)
+        plans = plan_processes(args.layout, specs, args.pin)
+        return run_processes(plans, specs, params, args.namespace, args.executor)
     finally:
         if extra is not None:
             extra.unlink(missing_ok=True)

@@ -1,9 +1,11 @@
 """ros2 launch hexapod_control hexapod.launch.py [params_file:=...] [namespace:=hexapod]
-[layout:=processes|composed] [executor:=events|single] [use_guard:=true]
+[layout:=processes|composed|split] [executor:=events|single] [use_guard:=true]
 
 The ROS-install twin of the venv ``bringup``: the same node list (``hexapod_control.graph``), one
 params file for every node. ``layout:=composed`` runs ``bringup --layout composed`` (the same node
-classes in one process on one executor); ``processes`` gives one launch_ros Node per entry.
+classes in one process on one executor), ``layout:=split`` runs ``bringup --layout split`` (the
+plant and the controller stack in two processes, a core each); ``processes`` gives one
+launch_ros Node per entry.
 The ``launch`` packages are not installable on the development machine (no ros2 CLI on PyPI), so
 this file is exercised under a real ROS 2 Jazzy install or the docker image only.
 """
@@ -32,10 +34,10 @@ def _nodes(context):
     layout = LaunchConfiguration('layout').perform(context)
     executor = LaunchConfiguration('executor').perform(context)
     use_guard = LaunchConfiguration('use_guard').perform(context).lower() in ('1', 'true', 'yes')
-    if layout == 'composed':
+    if layout in ('composed', 'split'):
         args = [
             '--layout',
-            'composed',
+            layout,
             '--executor',
             executor,
             '--params-file',
