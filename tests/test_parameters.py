@@ -67,7 +67,7 @@ def test_every_parameter_is_described_ranged_and_read_only_unless_live(nodes):
             where = f'{node.get_name()}: {name}'
             if len(d.description) < 8:
                 problems.append(f'{where}: no description')
-            value_type = node.get_parameter(name).type_.value
+            value_type = node._parameters[name].type_.value  # also for unset (NOT_SET) ones
             if value_type in NUMERIC and not (d.floating_point_range or d.integer_range):
                 problems.append(f'{where}: a number without a range')
             if (

@@ -224,3 +224,24 @@ def test_bad_leg_sensor_values_name_the_field(key, value, match):
     data['geometry'][key] = value
     with pytest.raises(PresetError, match=match):
         preset_from_mapping(data)
+
+
+def test_realtime_settings_are_applied_or_explained():
+    """On the calling thread: the affinity it is given (or a warning), and a priority it may not
+    have comes back as a warning, never an exception."""
+    import os
+
+    from hexapod_kinematics.realtime import RealtimeSettings, apply
+
+    cores = sorted(os.sched_getaffinity(0))
+    try:
+        report = apply(RealtimeSettings(cpus=(cores[0],)))
+        assert report.cpus == (cores[0],) and not report.warnings
+        report = apply(RealtimeSettings(cpus=(10_000,)))
+        assert report.warnings and 'not applied' in report.warnings[0]
+    finally:
+        os.sched_setaffinity(0, cores)
+    with pytest.raises(ValueError, match='priority'):
+        RealtimeSettings(priority=120)
+    values = apply(RealtimeSettings()).as_values()
+    assert values['realtime_priority'] == 0 and values['realtime_warnings'] == ''

@@ -6,8 +6,14 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+)
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 from hexapod_kinematics.geometry import (
     HexapodGeometry,
@@ -87,6 +93,18 @@ def declare(
     if choices and value not in choices:
         raise ConfigError(f'parameter {name} must be one of {list(choices)}, got {value!r}')
     return value
+
+
+def declare_int_list(node: Node, name: str, description: str) -> list[int]:
+    """An integer-array parameter without a default (unset: ``[]``), e.g. a set of cores."""
+    descriptor = ParameterDescriptor(
+        description=description, read_only=True, type=ParameterType.PARAMETER_INTEGER_ARRAY
+    )
+    try:
+        value = node.declare_parameter(name, Parameter.Type.INTEGER_ARRAY, descriptor).value
+    except Exception as exc:  # rclpy's parameter exceptions are not ValueErrors
+        raise ConfigError(f'parameter {name}: {exc}') from None
+    return [int(v) for v in value] if value is not None else []
 
 
 def declare_tick_period_ns(node: Node) -> int:

@@ -49,8 +49,10 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
+from hexapod_kinematics import realtime
 from hexapod_kinematics.dynamics.closed_chain import SingularConfigurationError
 from hexapod_kinematics.geometry import LEG_NAMES
+from hexapod_kinematics.realtime import RealtimeReport
 from hexapod_kinematics.ros import cdr
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros.executor import run_node
@@ -67,6 +69,7 @@ from hexapod_sim.ros.markers import MarkerBuilder
 from hexapod_sim.ros.plant_params import (
     declare_outputs,
     declare_plant,
+    declare_realtime,
     declare_recording,
     declare_timing,
     declare_tracker,
@@ -100,6 +103,8 @@ class PlantNode(Node):
         recording = declare_recording(self)
         self.timing = declare_timing(self, self.mode, self.period_ns, recording is not None)
         self.outputs = declare_outputs(self)
+        self.realtime_settings = declare_realtime(self)
+        self.realtime = RealtimeReport()
         config, p0, R0 = declare_plant(self, preset, self.period_ns)
         machine = declare_true_machine(self, preset)  # the machine as built (plant.true.*)
         tracker = declare_tracker(self, self.period_ns)
@@ -359,6 +364,9 @@ class PlantNode(Node):
     def run(self, executor) -> None:
         """Drive time until ``timing.duration`` or shutdown (called by run_node / bringup)."""
         sched = self.scheduler
+        self.realtime = realtime.apply(self.realtime_settings)  # the DDS threads exist now
+        for warning in self.realtime.warnings:
+            self.get_logger().warning(warning)
         ok = self.context.ok  # 1.8 µs a call (a lock): checked every 64 iterations;
         n = 0  # spin_once raises ExternalShutdownException on SIGINT/SIGTERM anyway
         try:
@@ -427,6 +435,7 @@ class PlantNode(Node):
                 'closure_error': self.sim.closure_error(),
                 'rejected_commands': self.rejected,
                 'last_rejection': self.last_rejection,
+                **self.realtime.as_values(),
             },
         )
 

@@ -14,7 +14,8 @@ from hexapod_kinematics.geometry import (
     check_home_inside_limits,
     load_preset,
 )
-from hexapod_kinematics.ros.params import ConfigError, declare
+from hexapod_kinematics.realtime import RealtimeSettings
+from hexapod_kinematics.ros.params import ConfigError, declare, declare_int_list
 from hexapod_kinematics.rotations import euler_zxz_to_matrix
 from hexapod_sim.plant import INTEGRATORS, PlantConfig
 from hexapod_sim.scheduler import TimingConfig
@@ -79,6 +80,38 @@ def declare_timing(node: Node, mode: str, period_ns: int, recording: bool) -> Ti
         ),
         recording=recording,
     )
+
+
+def declare_realtime(node: Node) -> RealtimeSettings:
+    """``timing.realtime_priority``, ``timing.cpu_affinity``, ``timing.lock_memory``: the loop
+    thread's scheduling (``hexapod_kinematics.realtime``; refused settings are warnings)."""
+    try:
+        return RealtimeSettings(
+            priority=declare(
+                node,
+                'timing.realtime_priority',
+                0,
+                'SCHED_FIFO priority of the loop thread, 1-98 (0: normal scheduling; needs '
+                'CAP_SYS_NICE, else a warning)',
+                0,
+                98,
+            ),
+            cpus=tuple(
+                declare_int_list(
+                    node,
+                    'timing.cpu_affinity',
+                    'cores the loop thread may run on (unset: as the process)',
+                )
+            ),
+            lock_memory=declare(
+                node,
+                'timing.lock_memory',
+                False,
+                'mlockall the process memory (no page faults on the loop; needs RLIMIT_MEMLOCK)',
+            ),
+        )
+    except ValueError as exc:
+        raise ConfigError(f'plant: {exc}') from None
 
 
 def declare_plant(node: Node, preset: RobotPreset, period_ns: int):
