@@ -2,8 +2,8 @@
 
 servo: e = [p_d − p; log(R_d Rᵀ)], ė = W_d − W, ∫e += e dt (clamped), Ẇ* = Ẇ_d + K_d ė + K_p e
 + K_i ∫e. In numpy this is ~45 µs of per-call overhead per tick; compiled it is ~1 µs. The
-logarithm uses the atan2 form (accurate at every angle, like ``rotations.log_so3``); the tests
-compare it with the numpy reference.
+logarithm is ``hexapod_kinematics.primitives.log_so3`` (the atan2 form, accurate at every angle);
+the tests compare the servo with the numpy reference.
 """
 
 from __future__ import annotations
@@ -13,36 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-
-@njit(cache=True)
-def _log_of_difference(R_d, R, out):  # pragma: no cover - compiled
-    """out (3,) = log(R_d Rᵀ)."""
-    M = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            M[i, j] = R_d[i, 0] * R[j, 0] + R_d[i, 1] * R[j, 1] + R_d[i, 2] * R[j, 2]
-    vx, vy, vz = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
-    s = 0.5 * math.sqrt(vx * vx + vy * vy + vz * vz)
-    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
-    theta = math.atan2(s, c)
-    if theta < 1e-6:
-        f = 0.5 * (1.0 + theta * theta / 6.0)
-        out[0], out[1], out[2] = f * vx, f * vy, f * vz
-    elif c > -0.99:
-        f = theta / (2.0 * s)
-        out[0], out[1], out[2] = f * vx, f * vy, f * vz
-    else:  # near π: the axis from the symmetric part
-        k = 0
-        for i in range(1, 3):
-            if M[i, i] > M[k, k]:
-                k = i
-        ax = np.empty(3)
-        for i in range(3):
-            ax[i] = 0.5 * (M[i, k] + M[k, i]) + (1.0 if i == k else 0.0) * (0.5 - 0.5 * c)
-        n = math.sqrt(ax[0] * ax[0] + ax[1] * ax[1] + ax[2] * ax[2])
-        sign = 1.0 if ax[0] * vx + ax[1] * vy + ax[2] * vz >= 0.0 else -1.0
-        for i in range(3):
-            out[i] = sign * theta * ax[i] / n
+from hexapod_kinematics.primitives import log_so3
 
 
 @njit(cache=True)
@@ -52,7 +23,11 @@ def servo(
     """Writes the commanded acceleration (6,) and the pose error (6,); updates ``integral``."""
     for i in range(3):
         e[i] = p_d[i] - p[i]
-    _log_of_difference(R_d, R, e[3:])
+    M = np.empty((3, 3))  # R_d Rᵀ
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = R_d[i, 0] * R[j, 0] + R_d[i, 1] * R[j, 1] + R_d[i, 2] * R[j, 2]
+    e[3], e[4], e[5] = log_so3(M)
     for i in range(6):
         v = integral[i] + e[i] * dt
         integral[i] = min(max(v, -ilim[i]), ilim[i])

@@ -21,6 +21,8 @@ import math
 import numpy as np
 from numba import njit
 
+from hexapod_kinematics.primitives import exp_left_at
+
 # ---- Buffer layout (float64 indices) -------------------------------------------------------
 # Model: written once at construction.
 A_PTS = 0  # (6, 3) base points A_i, m
@@ -206,39 +208,12 @@ def _lu_solve(buf, dst):
 
 @njit(cache=True, error_model='numpy')
 def _apply_step(buf):
-    """p ← p + δp; R ← exp(δθ̂) R (Rodrigues, as ``rotations.exp_so3``; not eq. 4.27 as printed,
-    whose v̂ has the wrong sign: digest seed-ch1-4 §2.9.2)."""
+    """p ← p + δp; R ← exp(δθ̂) R (``primitives.exp_left_at``: Rodrigues, not eq. 4.27 as
+    printed, whose v̂ has the wrong sign: digest seed-ch1-4 §2.9.2)."""
     buf[X] += buf[STEP]
     buf[X + 1] += buf[STEP + 1]
     buf[X + 2] += buf[STEP + 2]
-    wx = buf[STEP + 3]
-    wy = buf[STEP + 4]
-    wz = buf[STEP + 5]
-    t2 = wx * wx + wy * wy + wz * wz
-    if t2 < 1e-16:
-        a = 1.0 - t2 / 6.0
-        b = 0.5 - t2 / 24.0
-    else:
-        t = math.sqrt(t2)
-        a = math.sin(t) / t
-        b = (1.0 - math.cos(t)) / t2
-    # E = I + a ŵ + b ŵ², ŵ² = w wᵀ − t² I
-    e00 = 1.0 + b * (wx * wx - t2)
-    e11 = 1.0 + b * (wy * wy - t2)
-    e22 = 1.0 + b * (wz * wz - t2)
-    e01 = -a * wz + b * wx * wy
-    e10 = a * wz + b * wx * wy
-    e02 = a * wy + b * wx * wz
-    e20 = -a * wy + b * wx * wz
-    e12 = -a * wx + b * wy * wz
-    e21 = a * wx + b * wy * wz
-    for j in range(3):
-        r0 = buf[X + 3 + j]
-        r1 = buf[X + 6 + j]
-        r2 = buf[X + 9 + j]
-        buf[X + 3 + j] = e00 * r0 + e01 * r1 + e02 * r2
-        buf[X + 6 + j] = e10 * r0 + e11 * r1 + e12 * r2
-        buf[X + 9 + j] = e20 * r0 + e21 * r1 + e22 * r2
+    exp_left_at(buf[STEP + 3], buf[STEP + 4], buf[STEP + 5], buf, X + 3)
 
 
 @njit(cache=True, error_model='numpy')

@@ -104,39 +104,96 @@ def quaternion_from_matrix(R, out, offset):
     out[offset + 3] = w / nrm
 
 
-@njit(cache=True)
-def exp_left(xi, R, out):
-    """out = exp(hat(xi)) R (3, 3): rotate R by the base-frame rotation vector xi (Rodrigues).
+@njit(cache=True, error_model='numpy', inline='always')
+def exp_so3(wx, wy, wz):
+    """exp(ŵ) of the rotation vector w (rad) by Rodrigues: E = I + a ŵ + b ŵ², a = sin θ/θ,
+    b = (1 − cos θ)/θ² (Taylor series below θ² = 1e-16); not Merlet eq. 4.27 as printed, whose v̂
+    has the wrong sign (digest seed-ch1-4 §2.9.2). ``rotations.exp_so3`` is the oracle.
 
-    ``out`` may be ``R``.
+    Returns the nine entries row-major (e00, e01, e02, e10, ..., e22): scalars in, scalars out,
+    so a kernel's call compiles to straight-line code. The diagonal is 1 + b (w_k² − θ²)
+    (ŵ² = w wᵀ − θ² I), the direct kinematics' form since its first version: its large steps
+    (cold starts) keep their bits; the integrators' and the guard's small angles round the same
+    in either form.
     """
-    t2 = xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2]
+    t2 = wx * wx + wy * wy + wz * wz
     if t2 < 1e-16:
-        s = 1.0 - t2 / 6.0
-        c = 0.5 - t2 / 24.0
+        a = 1.0 - t2 / 6.0
+        b = 0.5 - t2 / 24.0
     else:
         t = math.sqrt(t2)
-        s = math.sin(t) / t
-        c = (1.0 - math.cos(t)) / t2
-    x, y, z = xi[0], xi[1], xi[2]
-    # E = I + s K + c K², K = hat(xi)
-    E = np.empty((3, 3))
-    E[0, 0] = 1.0 - c * (y * y + z * z)
-    E[1, 1] = 1.0 - c * (x * x + z * z)
-    E[2, 2] = 1.0 - c * (x * x + y * y)
-    E[0, 1] = -s * z + c * x * y
-    E[1, 0] = s * z + c * x * y
-    E[0, 2] = s * y + c * x * z
-    E[2, 0] = -s * y + c * x * z
-    E[1, 2] = -s * x + c * y * z
-    E[2, 1] = s * x + c * y * z
-    tmp = np.empty((3, 3))
-    for r in range(3):
-        for k in range(3):
-            tmp[r, k] = E[r, 0] * R[0, k] + E[r, 1] * R[1, k] + E[r, 2] * R[2, k]
-    for r in range(3):
-        for k in range(3):
-            out[r, k] = tmp[r, k]
+        a = math.sin(t) / t
+        b = (1.0 - math.cos(t)) / t2
+    return (
+        1.0 + b * (wx * wx - t2),
+        -a * wz + b * wx * wy,
+        a * wy + b * wx * wz,
+        a * wz + b * wx * wy,
+        1.0 + b * (wy * wy - t2),
+        -a * wx + b * wy * wz,
+        -a * wy + b * wx * wz,
+        a * wx + b * wy * wz,
+        1.0 + b * (wz * wz - t2),
+    )
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def rotate_column(E, r0, r1, r2):
+    """E r for E a row-major 9-tuple (as ``exp_so3`` returns) and r = (r0, r1, r2)."""
+    e00, e01, e02, e10, e11, e12, e20, e21, e22 = E
+    return (
+        e00 * r0 + e01 * r1 + e02 * r2,
+        e10 * r0 + e11 * r1 + e12 * r2,
+        e20 * r0 + e21 * r1 + e22 * r2,
+    )
+
+
+@njit(cache=True, error_model='numpy')
+def exp_left(wx, wy, wz, R, out):
+    """out (3, 3) = exp(ŵ) R: R rotated by the base-frame rotation vector w (rad). ``out`` may be
+    ``R`` (each column is read before it is written)."""
+    E = exp_so3(wx, wy, wz)
+    for k in range(3):
+        out[0, k], out[1, k], out[2, k] = rotate_column(E, R[0, k], R[1, k], R[2, k])
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def exp_left_at(wx, wy, wz, buf, o):
+    """``exp_left`` in place on the row-major (3, 3) block buf[o:o + 9] of a flat float buffer
+    (the DK kernel's layout: no array view is made, which costs inside a ~0.4 µs solve)."""
+    E = exp_so3(wx, wy, wz)
+    for k in range(3):
+        buf[o + k], buf[o + 3 + k], buf[o + 6 + k] = rotate_column(
+            E, buf[o + k], buf[o + 3 + k], buf[o + 6 + k]
+        )
+
+
+@njit(cache=True, error_model='numpy')
+def log_so3(M):
+    """Rotation vector (x, y, z), rad, norm in [0, π], of the rotation matrix M (3, 3): the
+    atan2 form, accurate at every angle; near π the axis comes from the symmetric part of M
+    (``rotations.log_so3`` is the oracle)."""
+    vx, vy, vz = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
+    s = 0.5 * math.sqrt(vx * vx + vy * vy + vz * vz)
+    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
+    theta = math.atan2(s, c)
+    if theta < 1e-6:
+        f = 0.5 * (1.0 + theta * theta / 6.0)  # θ / sin θ = 1 + θ²/6 + O(θ⁴)
+        return f * vx, f * vy, f * vz
+    if c > -0.99:
+        f = theta / (2.0 * s)
+        return f * vx, f * vy, f * vz
+    # Near π: (M + Mᵀ)/2 = cos θ I + (1 − cos θ) a aᵀ; its largest column, the sign from vee.
+    k = 0
+    for i in range(1, 3):
+        if M[i, i] > M[k, k]:
+            k = i
+    a0 = 0.5 * (M[0, k] + M[k, 0]) + (1.0 if k == 0 else 0.0) * (0.5 - 0.5 * c)
+    a1 = 0.5 * (M[1, k] + M[k, 1]) + (1.0 if k == 1 else 0.0) * (0.5 - 0.5 * c)
+    a2 = 0.5 * (M[2, k] + M[k, 2]) + (1.0 if k == 2 else 0.0) * (0.5 - 0.5 * c)
+    n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    sign = 1.0 if a0 * vx + a1 * vy + a2 * vz >= 0.0 else -1.0
+    return sign * theta * a0 / n, sign * theta * a1 / n, sign * theta * a2 / n
 
 
 @njit(cache=True)

@@ -126,10 +126,7 @@ def pose_update(dt, p, R, W, p_out, R_out):
     """p_out = p + dt V, R_out = exp(dt Ω) R (exact exponential map, base-frame Ω)."""
     for r in range(3):
         p_out[r] = p[r] + dt * W[r]
-    xi = np.empty(3)
-    for r in range(3):
-        xi[r] = dt * W[3 + r]
-    exp_left(xi, R, R_out)
+    exp_left(dt * W[3], dt * W[4], dt * W[5], R, R_out)
 
 
 @njit(cache=True)
@@ -159,7 +156,7 @@ def rk_stage_state(h, p, R, W, K, s, ps, Rs, Ws, xis):
             ps[r] = p[r] + h * K[s - 1, r]
     for c in range(6):
         Ws[c] = W[c] if s == 0 else W[c] + h * K[s - 1, 6 + c]
-    exp_left(xis, R, Rs)
+    exp_left(xis[0], xis[1], xis[2], R, Rs)
 
 
 @njit(cache=True)
@@ -188,7 +185,7 @@ def rk4_finish(dt, p, R, W, K, p_out, R_out, W_out):
         W_out[c] = W[c] + dt / 6.0 * (
             K[0, 6 + c] + 2.0 * K[1, 6 + c] + 2.0 * K[2, 6 + c] + K[3, 6 + c]
         )
-    exp_left(xi, R, R_out)
+    exp_left(xi[0], xi[1], xi[2], R, R_out)
 
 
 @njit(cache=True)

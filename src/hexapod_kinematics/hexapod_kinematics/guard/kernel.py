@@ -39,6 +39,8 @@ import math
 import numba
 import numpy as np
 
+from hexapod_kinematics.primitives import exp_left
+
 N_LEGS = 6
 PAIRS = np.array([(i, j) for i in range(N_LEGS) for j in range(i + 1, N_LEGS)], dtype=np.int64)
 N_PAIRS = PAIRS.shape[0]
@@ -713,28 +715,6 @@ def brake_time(cf, W):
 
 
 @numba.njit(cache=True, nogil=True)
-def _exp_so3(wx, wy, wz, R):
-    """R = exp([w]×) (Rodrigues), written into the (3, 3) ``R``."""
-    th2 = wx * wx + wy * wy + wz * wz
-    if th2 < 1e-16:
-        a = 1.0 - th2 / 6.0
-        b = 0.5 - th2 / 24.0
-    else:
-        th = math.sqrt(th2)
-        a = math.sin(th) / th
-        b = (1.0 - math.cos(th)) / th2
-    R[0, 0] = 1.0 - b * (wy * wy + wz * wz)
-    R[1, 1] = 1.0 - b * (wx * wx + wz * wz)
-    R[2, 2] = 1.0 - b * (wx * wx + wy * wy)
-    R[0, 1] = -a * wz + b * wx * wy
-    R[1, 0] = a * wz + b * wx * wy
-    R[0, 2] = a * wy + b * wx * wz
-    R[2, 0] = -a * wy + b * wx * wz
-    R[1, 2] = -a * wx + b * wy * wz
-    R[2, 1] = a * wx + b * wy * wz
-
-
-@numba.njit(cache=True, nogil=True)
 def runtime_check(cf, p, R, W, Wd, enabled, m, aux, band, work, iwork, iout):
     """One reference for the runtime guard: margins, braking profile, braking band.
 
@@ -773,12 +753,9 @@ def runtime_check(cf, p, R, W, Wd, enabled, m, aux, band, work, iwork, iout):
         R_end = work[400:409].reshape((3, 3))
         p_end = work[409:412]
         rho_sum = work[412:418]
-        _exp_so3(W[3] * S, W[4] * S, W[5] * S, work[418:427].reshape((3, 3)))
-        E = work[418:427].reshape((3, 3))
         for r in range(3):
             p_end[r] = p[r] + W[r] * S
-            for c in range(3):
-                R_end[r, c] = E[r, 0] * R[0, c] + E[r, 1] * R[1, c] + E[r, 2] * R[2, c]
+        exp_left(W[3] * S, W[4] * S, W[5] * S, R, R_end)
         evaluate_pose(cf, p_end, R_end, W, Wd, enabled, False, m_end, aux_end, work, iwork)
         for i in range(N_LEGS):
             rho_sum[i] = aux[X_RHO + i] + aux_end[X_RHO + i]
