@@ -21,7 +21,7 @@ import math
 import numpy as np
 from numba import njit
 
-from hexapod_kinematics.primitives import exp_left_at
+from hexapod_kinematics.primitives import exp_left_at, inverse_jacobian_row
 
 # ---- Buffer layout (float64 indices) -------------------------------------------------------
 # Model: written once at construction.
@@ -132,19 +132,12 @@ def _factor(buf):
     """Build J⁻¹ (rows [n_i, CB_i × n_i], Merlet eq. 5.30) at the iterate and LU-factor it in
     place (partial pivoting, LAPACK's order). Returns sign(det J⁻¹), or 0 if singular."""
     for i in range(6):
-        nx = buf[N_VEC + 3 * i]
-        ny = buf[N_VEC + 3 * i + 1]
-        nz = buf[N_VEC + 3 * i + 2]
-        cx = buf[ARM + 3 * i]
-        cy = buf[ARM + 3 * i + 1]
-        cz = buf[ARM + 3 * i + 2]
+        a = ARM + 3 * i
+        n = N_VEC + 3 * i
         r = LU + 6 * i
-        buf[r] = nx
-        buf[r + 1] = ny
-        buf[r + 2] = nz
-        buf[r + 3] = cy * nz - cz * ny
-        buf[r + 4] = cz * nx - cx * nz
-        buf[r + 5] = cx * ny - cy * nx
+        buf[r], buf[r + 1], buf[r + 2], buf[r + 3], buf[r + 4], buf[r + 5] = inverse_jacobian_row(
+            buf[a], buf[a + 1], buf[a + 2], buf[n], buf[n + 1], buf[n + 2]
+        )
     sign = 1.0
     umax = 0.0
     umin = math.inf

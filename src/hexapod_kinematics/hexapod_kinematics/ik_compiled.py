@@ -13,6 +13,7 @@ import numpy as np
 from numba import njit
 
 from hexapod_kinematics.geometry import HexapodGeometry
+from hexapod_kinematics.primitives import cross
 
 
 @njit(cache=True)
@@ -28,13 +29,15 @@ def _leg_motion(A, B, p, R, W, Wd, out):  # pragma: no cover - compiled
         rho = np.sqrt(lx * lx + ly * ly + lz * lz)
         nx, ny, nz = lx / rho, ly / rho, lz / rho
         # v_B = V + Ω × c
-        ux, uy, uz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+        ux, uy, uz = cross(wx, wy, wz, cx, cy, cz)
         vbx, vby, vbz = vx + ux, vy + uy, vz + uz
         rho_dot = nx * vbx + ny * vby + nz * vbz
         # a_B = a_C + α × c + Ω × (Ω × c)
-        abx = ax + (by * cz - bz * cy) + (wy * uz - wz * uy)
-        aby = ay + (bz * cx - bx * cz) + (wz * ux - wx * uz)
-        abz = az + (bx * cy - by * cx) + (wx * uy - wy * ux)
+        sx, sy, sz = cross(bx, by, bz, cx, cy, cz)
+        tx, ty, tz = cross(wx, wy, wz, ux, uy, uz)
+        abx = ax + sx + tx
+        aby = ay + sy + ty
+        abz = az + sz + tz
         vb2 = vbx * vbx + vby * vby + vbz * vbz
         out[0, i] = rho
         out[1, i] = rho_dot

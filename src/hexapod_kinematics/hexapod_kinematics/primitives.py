@@ -105,6 +105,28 @@ def quaternion_from_matrix(R, out, offset):
 
 
 @njit(cache=True, error_model='numpy', inline='always')
+def cross(ax, ay, az, bx, by, bz):
+    """a × b of two 3-vectors given as scalars; returns (x, y, z)."""
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@njit(cache=True, error_model='numpy')
+def cross_into(a, b, out):
+    """out (3,) = a × b for (3,) arrays (``cross`` on their components); out may be a or b."""
+    out[0], out[1], out[2] = cross(a[0], a[1], a[2], b[0], b[1], b[2])
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def inverse_jacobian_row(cx, cy, cz, nx, ny, nz):
+    """Row i of Merlet's inverse kinematic Jacobian, [n_i, CB_i × n_i] (eq. 5.30, seed L3170):
+    the normalised Plücker vector of leg line i, with c = CB_i (m, base frame, from the
+    platform origin C to the platform joint B_i) and n = n_i the unit leg direction. Returns the
+    six entries; ``jacobian.inverse_jacobian`` is the oracle."""
+    mx, my, mz = cross(cx, cy, cz, nx, ny, nz)
+    return nx, ny, nz, mx, my, mz
+
+
+@njit(cache=True, error_model='numpy', inline='always')
 def exp_so3(wx, wy, wz):
     """exp(ŵ) of the rotation vector w (rad) by Rodrigues: E = I + a ŵ + b ŵ², a = sin θ/θ,
     b = (1 − cos θ)/θ² (Taylor series below θ² = 1e-16); not Merlet eq. 4.27 as printed, whose v̂

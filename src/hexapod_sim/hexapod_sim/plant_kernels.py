@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from hexapod_kinematics.dynamics.kernels import ERR_FORCE_NONFINITE, OK
-from hexapod_kinematics.primitives import exp_left, solve6
+from hexapod_kinematics.primitives import cross, exp_left, solve6
 
 
 @njit(cache=True)
@@ -132,12 +132,8 @@ def pose_update(dt, p, R, W, p_out, R_out):
 @njit(cache=True)
 def dexp_inv(xi, om, out):
     """out = dexp⁻¹_ξ(Ω) = Ω − ½ ξ × Ω + (1/12) ξ × (ξ × Ω) (RKMK, exact to O(|ξ|³))."""
-    c0 = xi[1] * om[2] - xi[2] * om[1]
-    c1 = xi[2] * om[0] - xi[0] * om[2]
-    c2 = xi[0] * om[1] - xi[1] * om[0]
-    d0 = xi[1] * c2 - xi[2] * c1
-    d1 = xi[2] * c0 - xi[0] * c2
-    d2 = xi[0] * c1 - xi[1] * c0
+    c0, c1, c2 = cross(xi[0], xi[1], xi[2], om[0], om[1], om[2])
+    d0, d1, d2 = cross(xi[0], xi[1], xi[2], c0, c1, c2)
     out[0] = om[0] - 0.5 * c0 + d0 / 12.0
     out[1] = om[1] - 0.5 * c1 + d1 / 12.0
     out[2] = om[2] - 0.5 * c2 + d2 / 12.0

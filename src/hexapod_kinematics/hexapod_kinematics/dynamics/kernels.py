@@ -27,6 +27,8 @@ from hexapod_kinematics.primitives import (
     ERR_SINGULAR,
     OK,
     check_rotation,
+    cross,
+    inverse_jacobian_row,
     quaternion_from_matrix,
     solve6,
 )
@@ -100,12 +102,9 @@ def kinematics(order, p, R, W, Wd, geo, lw, q, v, a, jinv, tol):
         q[7 + 3 * i] = math.atan2(-u1, u2)
         q[8 + 3 * i] = math.asin(min(1.0, max(-1.0, u0)))
         q[9 + 3 * i] = rho
-        jinv[i, 0] = n0
-        jinv[i, 1] = n1
-        jinv[i, 2] = n2
-        jinv[i, 3] = arm[1] * n2 - arm[2] * n1  # CB_i × n_i (Merlet eq. 5.30)
-        jinv[i, 4] = arm[2] * n0 - arm[0] * n2
-        jinv[i, 5] = arm[0] * n1 - arm[1] * n0
+        jinv[i, 0], jinv[i, 1], jinv[i, 2], jinv[i, 3], jinv[i, 4], jinv[i, 5] = (
+            inverse_jacobian_row(arm[0], arm[1], arm[2], n0, n1, n2)  # Merlet eq. 5.30
+        )
         lw[i, LW_ARM] = arm[0]
         lw[i, LW_ARM + 1] = arm[1]
         lw[i, LW_ARM + 2] = arm[2]
@@ -166,17 +165,16 @@ def kinematics(order, p, R, W, Wd, geo, lw, q, v, a, jinv, tol):
     for c in range(3):
         a[c] = R[0, c] * Wd[0] + R[1, c] * Wd[1] + R[2, c] * Wd[2]
         a[3 + c] = R[0, c] * Wd[3] + R[1, c] * Wd[4] + R[2, c] * Wd[5]
-    a[0] -= v[4] * v[2] - v[5] * v[1]
-    a[1] -= v[5] * v[0] - v[3] * v[2]
-    a[2] -= v[3] * v[1] - v[4] * v[0]
+    cx, cy, cz = cross(v[3], v[4], v[5], v[0], v[1], v[2])
+    a[0] -= cx
+    a[1] -= cy
+    a[2] -= cz
     for i in range(6):
         ax, ay, az = lw[i, LW_ARM], lw[i, LW_ARM + 1], lw[i, LW_ARM + 2]
         n0, n1, n2 = lw[i, LW_N], lw[i, LW_N + 1], lw[i, LW_N + 2]
         rho, rhod = lw[i, LW_RHO], lw[i, LW_RHOD]
         # Ω × CB, then a_B = a_C + α × CB + Ω × (Ω × CB)
-        wx = W[4] * az - W[5] * ay
-        wy = W[5] * ax - W[3] * az
-        wz = W[3] * ay - W[4] * ax
+        wx, wy, wz = cross(W[3], W[4], W[5], ax, ay, az)
         ab0 = Wd[0] + Wd[4] * az - Wd[5] * ay + W[4] * wz - W[5] * wy
         ab1 = Wd[1] + Wd[5] * ax - Wd[3] * az + W[5] * wx - W[3] * wz
         ab2 = Wd[2] + Wd[3] * ay - Wd[4] * ax + W[3] * wy - W[4] * wx
@@ -266,12 +264,10 @@ def _leg_gradient_rows(i, geo, lw, g):
         w2 = geo[i, 12] * l0 + geo[i, 13] * l1 + geo[i, 14] * l2
         d = n0 * w0 + n1 * w1 + n2 * w2
         p0, p1, p2 = (w0 - d * n0) / rho, (w1 - d * n1) / rho, (w2 - d * n2) / rho
-        g[k, 0] = p0
-        g[k, 1] = p1
-        g[k, 2] = p2
-        g[k, 3] = ay * p2 - az * p1
-        g[k, 4] = az * p0 - ax * p2
-        g[k, 5] = ax * p1 - ay * p0
+        # [P w, CB × P w]/ρ: the Plücker form of eq. 5.30 for the direction P w/ρ
+        g[k, 0], g[k, 1], g[k, 2], g[k, 3], g[k, 4], g[k, 5] = inverse_jacobian_row(
+            ax, ay, az, p0, p1, p2
+        )
 
 
 @njit(cache=True)

@@ -43,7 +43,7 @@ from hexapod_kinematics.geometry import (
 )
 from hexapod_kinematics.primitives import ERR_POSE_NONFINITE as KERNEL_POSE_NONFINITE
 from hexapod_kinematics.primitives import OK as KERNEL_OK
-from hexapod_kinematics.primitives import check_rotation, solve6
+from hexapod_kinematics.primitives import check_rotation, cross_into, inverse_jacobian_row, solve6
 from hexapod_kinematics.rotations import exp_so3
 
 OK = 0
@@ -83,13 +83,6 @@ def _solve6(A, b, x):
 
 
 @njit(cache=True)
-def _cross(a, b, out):
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-
-
-@njit(cache=True)
 def merlet_terms(p, R, W, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, hx, jinv):
     """Fill Mx = T1 − V1 (6, 6), hx = T2 − V2 (6,) and J⁻¹ (6, 6) at (p, R, W).
 
@@ -124,8 +117,8 @@ def merlet_terms(p, R, W, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, hx, jinv):
     H[2, 0], H[2, 1], H[2, 2] = -GC[1], GC[0], 0.0
     t = np.empty(3)
     w = np.empty(3)
-    _cross(Om, GC, t)
-    _cross(t, Om, w)  # ω = (Ω × GC) × Ω (L5362)
+    cross_into(Om, GC, t)
+    cross_into(t, Om, w)  # ω = (Ω × GC) × Ω (L5362)
     # T1 (eq. 9.12)
     for r in range(3):
         for c in range(3):
@@ -139,7 +132,7 @@ def merlet_terms(p, R, W, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, hx, jinv):
     for r in range(3):
         IOm[r] = Iw[r, 0] * Om[0] + Iw[r, 1] * Om[1] + Iw[r, 2] * Om[2]
     gyro = np.empty(3)
-    _cross(Om, IOm, gyro)
+    cross_into(Om, IOm, gyro)
     for r in range(3):
         hx[r] = m * (w[r] - g[r])
         hx[3 + r] = gyro[r] - m * (
@@ -161,16 +154,15 @@ def merlet_terms(p, R, W, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, hx, jinv):
         if not rho > 0.0:
             return ERR_SINGULAR
         n[0], n[1], n[2] = lx / rho, ly / rho, lz / rho
-        j[0], j[1], j[2] = n[0], n[1], n[2]
-        j[3] = b[1] * n[2] - b[2] * n[1]  # CB_i × n_i (eq. 5.30)
-        j[4] = b[2] * n[0] - b[0] * n[2]
-        j[5] = b[0] * n[1] - b[1] * n[0]
+        j[0], j[1], j[2], j[3], j[4], j[5] = inverse_jacobian_row(
+            b[0], b[1], b[2], n[0], n[1], n[2]
+        )  # eq. 5.30
         for c in range(6):
             jinv[i, c] = j[c]
         c_i = J[i] / (rho * rho)
         # U2 = Ω × (Ω × CB) (eq. 9.16); with the Coriolis term, U2 − 2(ρ̇/ρ) v_B.
-        _cross(Om, b, t)
-        _cross(Om, t, u2)
+        cross_into(Om, b, t)
+        cross_into(Om, t, u2)
         if coriolis:
             rhod = 0.0
             for r in range(3):
@@ -201,7 +193,7 @@ def merlet_terms(p, R, W, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, hx, jinv):
             for c in range(6):
                 Mx[r, c] -= c_i * j[r] * j[c]
         # −V2 += c ([U2 ; CB × U2] − j (n·U2))
-        _cross(b, u2, bu)
+        cross_into(b, u2, bu)
         nu = n[0] * u2[0] + n[1] * u2[1] + n[2] * u2[2]
         for r in range(3):
             hx[r] += c_i * (u2[r] - j[r] * nu)

@@ -39,7 +39,7 @@ import math
 import numba
 import numpy as np
 
-from hexapod_kinematics.primitives import exp_left
+from hexapod_kinematics.primitives import cross, exp_left, inverse_jacobian_row
 
 N_LEGS = 6
 PAIRS = np.array([(i, j) for i in range(N_LEGS) for j in range(i + 1, N_LEGS)], dtype=np.int64)
@@ -234,9 +234,7 @@ def segment_distance(p1, q1, p2, q2):
 @numba.njit(cache=True, nogil=True)
 def _angle(ux, uy, uz, vx, vy, vz):
     """Angle between two vectors (need not be unit), accurate near 0 and π (atan2 form)."""
-    cx = uy * vz - uz * vy
-    cy = uz * vx - ux * vz
-    cz = ux * vy - uy * vx
+    cx, cy, cz = cross(ux, uy, uz, vx, vy, vz)
     return math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), ux * vx + uy * vy + uz * vz)
 
 
@@ -486,12 +484,15 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
     x = work[162:168]
     y = work[168:174]
     for i in range(N_LEGS):
-        Jn[i, 0] = n[i, 0]
-        Jn[i, 1] = n[i, 1]
-        Jn[i, 2] = n[i, 2]
-        Jn[i, 3] = (b[i, 1] * n[i, 2] - b[i, 2] * n[i, 1]) / L
-        Jn[i, 4] = (b[i, 2] * n[i, 0] - b[i, 0] * n[i, 2]) / L
-        Jn[i, 5] = (b[i, 0] * n[i, 1] - b[i, 1] * n[i, 0]) / L
+        j0, j1, j2, j3, j4, j5 = inverse_jacobian_row(
+            b[i, 0], b[i, 1], b[i, 2], n[i, 0], n[i, 1], n[i, 2]
+        )
+        Jn[i, 0] = j0
+        Jn[i, 1] = j1
+        Jn[i, 2] = j2
+        Jn[i, 3] = j3 / L
+        Jn[i, 4] = j4 / L
+        Jn[i, 5] = j5 / L
     det_n = _lu_factor(Jn, LU, iwork)
     smin, smax = _singular_values_extremes(Jn, U)
     aux[X_DET_NORMALISED] = det_n
@@ -527,9 +528,10 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
         f[0] = -(gx + fex)
         f[1] = -(gy + fey)
         f[2] = -(gz + fez)
-        f[3] = -((ry * gz - rz * gy) + mex) / L
-        f[4] = -((rz * gx - rx * gz) + mey) / L
-        f[5] = -((rx * gy - ry * gx) + mez) / L
+        cx, cy, cz = cross(rx, ry, rz, gx, gy, gz)
+        f[3] = -(cx + mex) / L
+        f[4] = -(cy + mey) / L
+        f[5] = -(cz + mez) / L
         if singular:
             for i in range(N_LEGS):
                 aux[X_TAU_STATIC + i] = _INF
@@ -555,9 +557,7 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
         rd = n[i, 0] * vbx + n[i, 1] * vby + n[i, 2] * vbz  # ρ̇ = J⁻¹ W, Merlet eq. 5.40
         # a_B = a_C + α × b + Ω × (Ω × b); ρ̈ = n·a_B + (‖v_B‖² − ρ̇²)/ρ (digest §1.7, the
         # corrected form of Merlet eq. 5.51)
-        wbx = Oy * bz - Oz * by
-        wby = Oz * bx - Ox * bz
-        wbz = Ox * by - Oy * bx
+        wbx, wby, wbz = cross(Ox, Oy, Oz, bx, by, bz)
         abx = ax_ + Ay * bz - Az * by + Oy * wbz - Oz * wby
         aby = ay_ + Az * bx - Ax * bz + Oz * wbx - Ox * wbz
         abz = az_ + Ax * by - Ay * bx + Ox * wby - Oy * wbx
@@ -572,9 +572,7 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
     # Rigid-body platform (mass, COM, inertia about the COM): Newton-Euler about C.
     # F_legs = m (a_G − g) − F_ext, a_G = a_C + α × r + Ω × (Ω × r);
     # M_C,legs = I_w α + Ω × I_w Ω − M_ext + r × F_ext + r × F_legs, I_w = R I Rᵀ.
-    wrx = Oy * rz - Oz * ry
-    wry = Oz * rx - Ox * rz
-    wrz = Ox * ry - Oy * rx
+    wrx, wry, wrz = cross(Ox, Oy, Oz, rx, ry, rz)
     agx = ax_ + Ay * rz - Az * ry + Oy * wrz - Oz * wry
     agy = ay_ + Az * rx - Ax * rz + Oz * wrx - Ox * wrz
     agz = az_ + Ax * ry - Ay * rx + Ox * wry - Oy * wrx
@@ -602,17 +600,19 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
             out[0] = R[0, 0] * ux + R[0, 1] * uy + R[0, 2] * uz
             out[1] = R[1, 0] * ux + R[1, 1] * uy + R[1, 2] * uz
             out[2] = R[2, 0] * ux + R[2, 1] * uy + R[2, 2] * uz
-        Mx = Iw_alpha[0] + (Oy * Iw_omega[2] - Oz * Iw_omega[1])
-        My = Iw_alpha[1] + (Oz * Iw_omega[0] - Ox * Iw_omega[2])
-        Mz = Iw_alpha[2] + (Ox * Iw_omega[1] - Oy * Iw_omega[0])
+        cx, cy, cz = cross(Ox, Oy, Oz, Iw_omega[0], Iw_omega[1], Iw_omega[2])  # Ω × I_w Ω
+        Mx = Iw_alpha[0] + cx
+        My = Iw_alpha[1] + cy
+        Mz = Iw_alpha[2] + cz
     else:
         Mx = My = Mz = 0.0
     Fx = Flx + fex
     Fy = Fly + fey
     Fz = Flz + fez
-    Mx += -mex + (ry * Fz - rz * Fy)
-    My += -mey + (rz * Fx - rx * Fz)
-    Mz += -mez + (rx * Fy - ry * Fx)
+    cx, cy, cz = cross(rx, ry, rz, Fx, Fy, Fz)
+    Mx += -mex + cx
+    My += -mey + cy
+    Mz += -mez + cz
     # r × F_ext + r × F_legs = r × (F_legs + F_ext), accumulated above.
     f[0] = Flx
     f[1] = Fly
