@@ -8,10 +8,11 @@ factorisation at the result (assembly-mode sign, next call's Jacobian) and the K
 and output), so a call passes two arrays and allocates nothing: numba's dispatch cost grows by
 about 45 ns per array argument on this machine.
 
-Products and the 6x6 LU factor/solve are written out by hand: inside numba kernels ``@``,
-``np.dot`` and ``np.linalg`` would need scipy's BLAS. ``error_model='numpy'``: a division by zero
-gives inf/NaN (caught by the residual and pivot tests) instead of raising, so the kernel never
-raises on numeric trouble.
+Products are written out by hand (inside numba kernels ``@``, ``np.dot`` and ``np.linalg`` would
+need scipy's BLAS); the exponential map, the J⁻¹ rows and the 6x6 LU factor/solve are the shared
+ones of ``hexapod_kinematics.primitives``, which take (buffer, offset) so that nothing here makes
+an array view. ``error_model='numpy'``: a division by zero gives inf/NaN (caught by the residual
+and pivot tests) instead of raising, so the kernel never raises on numeric trouble.
 """
 
 from __future__ import annotations
@@ -21,7 +22,13 @@ import math
 import numpy as np
 from numba import njit
 
-from hexapod_kinematics.primitives import exp_left_at, inverse_jacobian_row
+from hexapod_kinematics.primitives import (
+    exp_left_at,
+    inverse_jacobian_row,
+    lu_factor6,
+    lu_permute6,
+    lu_solve6,
+)
 
 # ---- Buffer layout (float64 indices) -------------------------------------------------------
 # Model: written once at construction.
@@ -130,7 +137,8 @@ def _evaluate(buf, rho_m):
 @njit(cache=True, error_model='numpy')
 def _factor(buf):
     """Build J⁻¹ (rows [n_i, CB_i × n_i], Merlet eq. 5.30) at the iterate and LU-factor it in
-    place (partial pivoting, LAPACK's order). Returns sign(det J⁻¹), or 0 if singular."""
+    place (``primitives.lu_factor6``: partial pivoting, LAPACK's order). Returns sign(det J⁻¹), or
+    0 if singular (min |U_kk| <= pivot_tolerance · max |U_kk|)."""
     for i in range(6):
         a = ARM + 3 * i
         n = N_VEC + 3 * i
@@ -138,65 +146,10 @@ def _factor(buf):
         buf[r], buf[r + 1], buf[r + 2], buf[r + 3], buf[r + 4], buf[r + 5] = inverse_jacobian_row(
             buf[a], buf[a + 1], buf[a + 2], buf[n], buf[n + 1], buf[n + 2]
         )
-    sign = 1.0
-    umax = 0.0
-    umin = math.inf
-    for k in range(6):
-        p = k
-        amax = abs(buf[LU + 6 * k + k])
-        for i in range(k + 1, 6):
-            a = abs(buf[LU + 6 * i + k])
-            if a > amax:
-                amax = a
-                p = i
-        buf[PIV + k] = p
-        if amax == 0.0 or not math.isfinite(amax):
-            return 0
-        if p != k:
-            sign = -sign
-            for j in range(6):
-                t = buf[LU + 6 * k + j]
-                buf[LU + 6 * k + j] = buf[LU + 6 * p + j]
-                buf[LU + 6 * p + j] = t
-        ukk = buf[LU + 6 * k + k]
-        if ukk < 0.0:
-            sign = -sign
-        if amax > umax:
-            umax = amax
-        if amax < umin:
-            umin = amax
-        inv = 1.0 / ukk
-        buf[U_INV + k] = inv
-        for i in range(k + 1, 6):
-            lik = buf[LU + 6 * i + k] * inv
-            buf[LU + 6 * i + k] = lik
-            for j in range(k + 1, 6):
-                buf[LU + 6 * i + j] -= lik * buf[LU + 6 * k + j]
-    if umin <= buf[P_PIVOT_TOL] * umax:
+    sign, umin, umax = lu_factor6(buf, LU, buf, PIV, buf, U_INV)
+    if umin <= buf[P_PIVOT_TOL] * umax:  # also a zero or non-finite pivot (pivot_min 0)
         return 0
     return int(sign)
-
-
-@njit(cache=True, error_model='numpy')
-def _lu_solve(buf, dst):
-    """Solve J⁻¹ x = buf[dst:dst+6] in place with the stored factors (the back substitution
-    multiplies by the stored 1/U_kk: a division on this serial chain costs ~4x a multiply)."""
-    for k in range(6):
-        p = int(buf[PIV + k])
-        if p != k:
-            t = buf[dst + k]
-            buf[dst + k] = buf[dst + p]
-            buf[dst + p] = t
-    for i in range(1, 6):
-        s = buf[dst + i]
-        for j in range(i):
-            s -= buf[LU + 6 * i + j] * buf[dst + j]
-        buf[dst + i] = s
-    for i in range(5, -1, -1):
-        s = buf[dst + i]
-        for j in range(i + 1, 6):
-            s -= buf[LU + 6 * i + j] * buf[dst + j]
-        buf[dst + i] = s * buf[U_INV + i]
 
 
 @njit(cache=True, error_model='numpy')
@@ -266,12 +219,7 @@ def _certify(buf):
     # B0 = ‖(J⁻¹)⁻¹ ERR‖∞ = ‖INV · (P ERR)‖∞.
     for i in range(6):
         buf[TMP + i] = buf[ERR + i]
-    for k in range(6):
-        p = int(buf[PIV + k])
-        if p != k:
-            t = buf[TMP + k]
-            buf[TMP + k] = buf[TMP + p]
-            buf[TMP + p] = t
+    lu_permute6(buf, PIV, buf, TMP)
     B0 = 0.0
     for i in range(6):
         r = 0.0
@@ -402,7 +350,7 @@ def dk_solve(buf, rho_m):
             buf[LU_AGE] = 0.0
         for i in range(6):
             buf[STEP + i] = buf[ERR + i]
-        _lu_solve(buf, STEP)
+        lu_solve6(buf, LU, buf, PIV, buf, U_INV, buf, STEP)
         buf[LU_AGE] += 1.0
         big_t = max(abs(buf[STEP]), abs(buf[STEP + 1]), abs(buf[STEP + 2]))
         big_r = max(abs(buf[STEP + 3]), abs(buf[STEP + 4]), abs(buf[STEP + 5]))
@@ -440,7 +388,7 @@ def dk_twist(buf, rho_dot, out):
         return False
     for i in range(6):
         buf[TMP + i] = rho_dot[i]
-    _lu_solve(buf, TMP)
+    lu_solve6(buf, LU, buf, PIV, buf, U_INV, buf, TMP)
     for i in range(6):
         out[i] = buf[TMP + i]
     return True

@@ -26,44 +26,123 @@ PIVOT_TOLERANCE = 1e-12
 """Relative pivot below which a 6x6 solve is declared singular."""
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy', inline='always')
+def lu_factor6(a, ao, piv, po, uinv, uo):
+    """LU factorisation with partial pivoting, in place, of the 6x6 matrix stored row-major at
+    a[ao:ao + 36]: P A = L U, L unit lower triangular below the diagonal, U on and above it,
+    LAPACK getrf's order and row interchanges (piv[po + k] = the 0-based row swapped with row k
+    at step k) and the reciprocals 1/U_kk in uinv[uo:uo + 6] (the multipliers are a_ik · (1/U_kk)
+    and ``lu_solve6`` multiplies by them: a division on these serial chains costs ~4x a multiply).
+
+    (buffer, offset) arguments instead of views: the DK kernel keeps its factors in its flat
+    buffer, and making views there costs. ``piv`` may be a float or an integer array.
+    Returns (sign, pivot_min, pivot_max): sign(det A) as ±1.0 and min, max |U_kk| for the
+    caller's own singularity test. A pivot column that is zero or not finite stops the
+    factorisation and returns (0.0, 0.0, pivot_max so far), so that a relative test
+    pivot_min <= tol · pivot_max reports it too (testing ``sign`` as well cost the DK ~4 %).
+    """
+    sign = 1.0
+    umax = 0.0
+    umin = math.inf
+    for k in range(6):
+        p = k
+        amax = abs(a[ao + 6 * k + k])
+        for i in range(k + 1, 6):
+            v = abs(a[ao + 6 * i + k])
+            if v > amax:
+                amax = v
+                p = i
+        piv[po + k] = p
+        if amax == 0.0 or not math.isfinite(amax):
+            return 0.0, 0.0, umax
+        if p != k:
+            sign = -sign
+            for j in range(6):
+                t = a[ao + 6 * k + j]
+                a[ao + 6 * k + j] = a[ao + 6 * p + j]
+                a[ao + 6 * p + j] = t
+        ukk = a[ao + 6 * k + k]
+        if ukk < 0.0:
+            sign = -sign
+        if amax > umax:
+            umax = amax
+        if amax < umin:
+            umin = amax
+        inv = 1.0 / ukk
+        uinv[uo + k] = inv
+        for i in range(k + 1, 6):
+            lik = a[ao + 6 * i + k] * inv
+            a[ao + 6 * i + k] = lik
+            for j in range(k + 1, 6):
+                a[ao + 6 * i + j] -= lik * a[ao + 6 * k + j]
+    return sign, umin, umax
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def lu_permute6(piv, po, x, xo):
+    """x[xo:xo + 6] ← P x: the row interchanges of ``lu_factor6``, in their order."""
+    for k in range(6):
+        p = int(piv[po + k])
+        if p != k:
+            t = x[xo + k]
+            x[xo + k] = x[xo + p]
+            x[xo + p] = t
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _lu_forward6(lu, lo, piv, po, x, xo):
+    """x ← L⁻¹ P x in place (unit lower triangular solve after the interchanges)."""
+    lu_permute6(piv, po, x, xo)
+    for i in range(1, 6):
+        s = x[xo + i]
+        for j in range(i):
+            s -= lu[lo + 6 * i + j] * x[xo + j]
+        x[xo + i] = s
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _lu_backward6(lu, lo, uinv, uo, x, xo, divide):
+    """x ← U⁻¹ x in place: by the stored 1/U_kk, or (``divide``) by U_kk itself, the rounding of
+    ``solve6`` since its first version."""
+    for i in range(5, -1, -1):
+        s = x[xo + i]
+        for j in range(i + 1, 6):
+            s -= lu[lo + 6 * i + j] * x[xo + j]
+        if divide:
+            x[xo + i] = s / lu[lo + 7 * i]
+        else:
+            x[xo + i] = s * uinv[uo + i]
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def lu_solve6(lu, lo, piv, po, uinv, uo, x, xo):
+    """Solve A x = b in place (b in x[xo:xo + 6] on entry) with the factors of ``lu_factor6``;
+    factor once, solve many (the DK's Newton steps and its twist)."""
+    _lu_forward6(lu, lo, piv, po, x, xo)
+    _lu_backward6(lu, lo, uinv, uo, x, xo, False)
+
+
+@njit(cache=True, error_model='numpy')
 def solve6(A, b, x):
-    """Solve A x = b, A (6, 6) and b (6,) not modified, by Gaussian elimination with partial
-    pivoting. Returns OK or ERR_SINGULAR."""
-    M = np.empty((6, 7))
+    """Solve A x = b once, A (6, 6) and b (6,) not modified, x (6,) (may be b): ``lu_factor6``
+    on a copy, declared singular when min |U_kk| <= PIVOT_TOLERANCE · max |A_ij| (or a pivot
+    column is zero or not finite), then the two triangular solves, dividing by U_kk.
+    Returns OK or ERR_SINGULAR (x untouched)."""
+    M = np.empty(48)  # LU (36), interchanges (6), 1/U_kk (6)
     scale = 0.0
     for r in range(6):
         for c in range(6):
-            M[r, c] = A[r, c]
+            M[6 * r + c] = A[r, c]
             scale = max(scale, abs(A[r, c]))
-        M[r, 6] = b[r]
     if not scale > 0.0:
         return ERR_SINGULAR
-    for k in range(6):
-        piv = k
-        best = abs(M[k, k])
-        for r in range(k + 1, 6):
-            if abs(M[r, k]) > best:
-                best = abs(M[r, k])
-                piv = r
-        if not best > PIVOT_TOLERANCE * scale:
-            return ERR_SINGULAR
-        if piv != k:
-            for c in range(k, 7):
-                tmp = M[k, c]
-                M[k, c] = M[piv, c]
-                M[piv, c] = tmp
-        inv = 1.0 / M[k, k]
-        for r in range(k + 1, 6):
-            f = M[r, k] * inv
-            if f != 0.0:
-                for c in range(k, 7):
-                    M[r, c] -= f * M[k, c]
-    for k in range(5, -1, -1):
-        s = M[k, 6]
-        for c in range(k + 1, 6):
-            s -= M[k, c] * x[c]
-        x[k] = s / M[k, k]
+    umin = lu_factor6(M, 0, M, 36, M, 42)[1]
+    if not umin > PIVOT_TOLERANCE * scale:
+        return ERR_SINGULAR
+    for r in range(6):
+        x[r] = b[r]
+    _lu_forward6(M, 0, M, 36, x, 0)
+    _lu_backward6(M, 0, M, 42, x, 0, True)
     return OK
 
 
