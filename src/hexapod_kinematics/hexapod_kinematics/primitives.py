@@ -24,6 +24,8 @@ ERR_SINGULAR = 8
 
 PIVOT_TOLERANCE = 1e-12
 """Relative pivot below which a 6x6 solve is declared singular."""
+ROTATION_TOLERANCE = 1e-6
+"""max |RᵀR − I| that ``check_rotation`` accepts: the one tolerance of every kernel's input."""
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -299,6 +301,10 @@ def log_so3(M):
 
 @njit(cache=True)
 def check_rotation(p, R, tol):
+    """Status of the pose (p (3,) m, R (3, 3)): ERR_POSE_NONFINITE if a component is NaN/Inf
+    (tested on their sum, so an overflowing sum of finite values counts too), ERR_NOT_ROTATION
+    unless max |RᵀR − I| < tol (``ROTATION_TOLERANCE`` for every caller), ERR_REFLECTION if
+    det R < 0, else OK."""
     s = p[0] + p[1] + p[2]
     for r in range(3):
         for c in range(3):

@@ -38,11 +38,10 @@ import pinocchio as pin
 
 from hexapod_kinematics.dynamics import kernels as kern
 from hexapod_kinematics.geometry import N_LEGS, LegInertia, RigidBodyInertia, RobotPreset
+from hexapod_kinematics.primitives import ROTATION_TOLERANCE
 
 NQ = 7 + 3 * N_LEGS
 NV = 6 + 3 * N_LEGS
-ROTATION_TOLERANCE = 1e-6
-"""max |RᵀR − I| accepted for an input rotation matrix."""
 
 
 class ModelInputError(ValueError):

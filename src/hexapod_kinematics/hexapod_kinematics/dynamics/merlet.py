@@ -43,7 +43,13 @@ from hexapod_kinematics.geometry import (
 )
 from hexapod_kinematics.primitives import ERR_POSE_NONFINITE as KERNEL_POSE_NONFINITE
 from hexapod_kinematics.primitives import OK as KERNEL_OK
-from hexapod_kinematics.primitives import check_rotation, cross_into, inverse_jacobian_row, solve6
+from hexapod_kinematics.primitives import (
+    ROTATION_TOLERANCE,
+    check_rotation,
+    cross_into,
+    inverse_jacobian_row,
+    solve6,
+)
 from hexapod_kinematics.rotations import exp_so3
 
 OK = 0
@@ -52,8 +58,6 @@ ERR_NOT_ROTATION = 2
 ERR_TWIST_NONFINITE = 3
 ERR_SINGULAR = 4
 ERR_INPUT_NONFINITE = 5
-
-ROTATION_TOLERANCE = 1e-6
 
 
 class MerletInputError(ValueError):

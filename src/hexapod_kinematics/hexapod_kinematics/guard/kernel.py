@@ -39,7 +39,15 @@ import math
 import numba
 import numpy as np
 
-from hexapod_kinematics.primitives import cross, exp_left, inverse_jacobian_row
+from hexapod_kinematics.primitives import (
+    ERR_POSE_NONFINITE,
+    OK,
+    ROTATION_TOLERANCE,
+    check_rotation,
+    cross,
+    exp_left,
+    inverse_jacobian_row,
+)
 
 N_LEGS = 6
 PAIRS = np.array([(i, j) for i in range(N_LEGS) for j in range(i + 1, N_LEGS)], dtype=np.int64)
@@ -96,8 +104,6 @@ S_OK = 0
 S_NON_FINITE = 1
 S_NOT_A_ROTATION = 2
 
-ROTATION_TOLERANCE = 1e-6
-"""max |RᵀR − I| accepted for a rotation matrix (and det R > 0)."""
 
 WORK_SIZE = 448
 
@@ -354,28 +360,15 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
         m[k] = _INF
     for k in range(N_AUX):
         aux[k] = 0.0
-    # Input sanity (digest §7.1 item 0): finite numbers, a proper rotation.
-    for r in range(3):
-        if not math.isfinite(p[r]):
-            return S_NON_FINITE
-        for c in range(3):
-            if not math.isfinite(R[r, c]):
-                return S_NON_FINITE
+    # Input sanity (digest §7.1 item 0): finite numbers, a proper rotation (non-finite first).
+    pose = check_rotation(p, R, ROTATION_TOLERANCE)
+    if pose == ERR_POSE_NONFINITE:
+        return S_NON_FINITE
     if want_rates:
         for r in range(6):
             if not (math.isfinite(W[r]) and math.isfinite(Wd[r])):
                 return S_NON_FINITE
-    for r in range(3):
-        for c in range(3):
-            acc = R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c]
-            if abs(acc - (1.0 if r == c else 0.0)) > ROTATION_TOLERANCE:
-                return S_NOT_A_ROTATION
-    detR = (
-        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
-    )
-    if detR <= 0.0:
+    if pose != OK:  # not orthonormal, or a reflection
         return S_NOT_A_ROTATION
 
     b = work[0:18].reshape((6, 3))  # CB_i = R b_i, base frame
