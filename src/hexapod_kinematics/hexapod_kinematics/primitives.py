@@ -124,6 +124,29 @@ def lu_solve6(lu, lo, piv, po, uinv, uo, x, xo):
     _lu_backward6(lu, lo, uinv, uo, x, xo, False)
 
 
+@njit(cache=True, error_model='numpy', inline='always')
+def lu_solve6_transposed(lu, lo, piv, po, uinv, uo, x, xo):
+    """Solve Aᵀ x = b in place with the factors of A from ``lu_factor6`` (P A = L U, so
+    Aᵀ = Uᵀ Lᵀ P): Uᵀ y = b, Lᵀ w = y, then x = Pᵀ w, the interchanges undone in reverse
+    order (statics with J⁻ᵀ, Merlet eq. 8.2)."""
+    for i in range(6):
+        s = x[xo + i]
+        for k in range(i):
+            s -= lu[lo + 6 * k + i] * x[xo + k]
+        x[xo + i] = s * uinv[uo + i]
+    for i in range(4, -1, -1):
+        s = x[xo + i]
+        for k in range(i + 1, 6):
+            s -= lu[lo + 6 * k + i] * x[xo + k]
+        x[xo + i] = s
+    for k in range(5, -1, -1):
+        p = int(piv[po + k])
+        if p != k:
+            t = x[xo + k]
+            x[xo + k] = x[xo + p]
+            x[xo + p] = t
+
+
 @njit(cache=True, error_model='numpy')
 def solve6(A, b, x):
     """Solve A x = b once, A (6, 6) and b (6,) not modified, x (6,) (may be b): ``lu_factor6``

@@ -4,8 +4,10 @@ Why compiled: the guard runs on every reference at the control rate (target ≤ 
 all layers). The numpy version of the same checks costs far more in per-call overhead than in
 arithmetic (about 40 small-array numpy calls; see ``bench/bench_guard.py``, which measures both),
 so the checks are written as scalar loops that numba compiles once (``cache=True``). No BLAS or
-LAPACK is called in the kernels (DESIGN.md: numba's ``@`` needs scipy's BLAS): the 6×6 LU, the
-one-sided Jacobi SVD and the segment distances are written out.
+LAPACK is called in the kernels (DESIGN.md: numba's ``@`` needs scipy's BLAS): the one-sided
+Jacobi SVD and the segment distances are written out here; the rotation check, the J⁻¹ rows, the
+6×6 LU and its transposed solve, cross products and the exponential map are the shared ones of
+``hexapod_kinematics.primitives``.
 
 Layout. Every margin is one slot of a (K,) = (62,) float vector, in the guard's fixed layer order
 (cheap and exact first); ``+inf`` marks a disabled check. Physical units, positive = inside:
@@ -47,6 +49,8 @@ from hexapod_kinematics.primitives import (
     cross,
     exp_left,
     inverse_jacobian_row,
+    lu_factor6,
+    lu_solve6_transposed,
 )
 
 N_LEGS = 6
@@ -106,6 +110,11 @@ S_NOT_A_ROTATION = 2
 
 
 WORK_SIZE = 448
+# Blocks of ``work`` used by evaluate_pose's singularity and force layers (the rest is inline).
+W_JN = 48  # (6, 6) J_n⁻¹, row-major
+W_LU = 84  # (6, 6) its LU factors (primitives.lu_factor6)
+W_F = 156  # (6,) right-hand side of a J_n⁻ᵀ solve, then its solution
+W_UINV = 180  # (6,) 1/U_kk
 
 _BLOCKS = (
     ('A', 18),
@@ -294,62 +303,6 @@ def _singular_values_extremes(M, U):
 
 
 @numba.njit(cache=True, nogil=True)
-def _lu_factor(M, LU, perm):
-    """LU with partial pivoting of the 6×6 ``M``: (P M) = L U stored in ``LU``; row k of P M is row
-    ``perm[k]`` of M. Returns det M (0.0 when a pivot vanishes)."""
-    n = 6
-    for i in range(n):
-        perm[i] = i
-        for j in range(n):
-            LU[i, j] = M[i, j]
-    det = 1.0
-    for k in range(n):
-        piv = k
-        best = abs(LU[k, k])
-        for i in range(k + 1, n):
-            if abs(LU[i, k]) > best:
-                best = abs(LU[i, k])
-                piv = i
-        if best == 0.0:
-            return 0.0
-        if piv != k:
-            for j in range(n):
-                tmp = LU[k, j]
-                LU[k, j] = LU[piv, j]
-                LU[piv, j] = tmp
-            ip = perm[k]
-            perm[k] = perm[piv]
-            perm[piv] = ip
-            det = -det
-        d = LU[k, k]
-        det *= d
-        for i in range(k + 1, n):
-            f = LU[i, k] / d
-            LU[i, k] = f
-            for j in range(k + 1, n):
-                LU[i, j] -= f * LU[k, j]
-    return det
-
-
-@numba.njit(cache=True, nogil=True)
-def _solve_transposed(LU, perm, f, x, y):
-    """Solve Mᵀ x = f with the LU of M from ``_lu_factor`` (Uᵀ y = f, Lᵀ w = y, x[perm] = w)."""
-    n = 6
-    for i in range(n):
-        acc = f[i]
-        for k in range(i):
-            acc -= LU[k, i] * y[k]
-        y[i] = acc / LU[i, i]
-    for i in range(n - 1, -1, -1):
-        acc = y[i]
-        for k in range(i + 1, n):
-            acc -= LU[k, i] * y[k]
-        y[i] = acc
-    for k in range(n):
-        x[perm[k]] = y[k]
-
-
-@numba.njit(cache=True, nogil=True)
 def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
     """All margins at the pose (p (3,) m, R (3, 3)) with twist W (6,) and its derivative Wd (6,).
 
@@ -470,12 +423,9 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
     # 5. Singularity. J_n⁻¹: rows [n_i, (CB_i × n_i)/L] (Merlet eq. 5.30, rotation columns divided
     # by the characteristic length L, see GuardConfig): dimensionless, maps [V, LΩ] to ρ̇.
     L = cf[O_CHAR_LENGTH]
-    Jn = work[48:84].reshape((6, 6))
-    LU = work[84:120].reshape((6, 6))
+    Jn = work[W_JN : W_JN + 36].reshape((6, 6))
     U = work[120:156].reshape((6, 6))
-    f = work[156:162]
-    x = work[162:168]
-    y = work[168:174]
+    f = work[W_F : W_F + 6]  # right-hand side, then (solved in place) the leg forces
     for i in range(N_LEGS):
         j0, j1, j2, j3, j4, j5 = inverse_jacobian_row(
             b[i, 0], b[i, 1], b[i, 2], n[i, 0], n[i, 1], n[i, 2]
@@ -486,7 +436,15 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
         Jn[i, 3] = j3 / L
         Jn[i, 4] = j4 / L
         Jn[i, 5] = j5 / L
-    det_n = _lu_factor(Jn, LU, iwork)
+    for k in range(36):
+        work[W_LU + k] = work[W_JN + k]
+    sign, umin, _ = lu_factor6(work, W_LU, iwork, 0, work, W_UINV)
+    det_n = 0.0
+    if umin > 0.0:  # no zero pivot: det = sign · Π |U_kk| (the product in pivot order)
+        det_n = 1.0
+        for k in range(N_LEGS):
+            det_n *= work[W_LU + 7 * k]
+        det_n = sign * abs(det_n)
     smin, smax = _singular_values_extremes(Jn, U)
     aux[X_DET_NORMALISED] = det_n
     aux[X_DET] = det_n * L * L * L
@@ -530,10 +488,10 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
                 aux[X_TAU_STATIC + i] = _INF
                 m[I_STATIC_FORCE + i] = -_INF
         else:
-            _solve_transposed(LU, iwork, f, x, y)
+            lu_solve6_transposed(work, W_LU, iwork, 0, work, W_UINV, work, W_F)
             for i in range(N_LEGS):
-                aux[X_TAU_STATIC + i] = x[i]
-                m[I_STATIC_FORCE + i] = cf[O_F_MAX + i] - abs(x[i])
+                aux[X_TAU_STATIC + i] = f[i]
+                m[I_STATIC_FORCE + i] = cf[O_F_MAX + i] - abs(f[i])
 
     if not (want_rates and (enabled & B_ACTUATOR_LIMITS)):
         return S_OK
@@ -618,10 +576,10 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
             aux[X_TAU_DYNAMIC + i] = _INF
             m[I_FORCE + i] = -_INF
     else:
-        _solve_transposed(LU, iwork, f, x, y)
+        lu_solve6_transposed(work, W_LU, iwork, 0, work, W_UINV, work, W_F)
         for i in range(N_LEGS):
-            aux[X_TAU_DYNAMIC + i] = x[i]
-            m[I_FORCE + i] = cf[O_F_MAX + i] - abs(x[i])
+            aux[X_TAU_DYNAMIC + i] = f[i]
+            m[I_FORCE + i] = cf[O_F_MAX + i] - abs(f[i])
     return S_OK
 
 
