@@ -14,7 +14,9 @@ import math
 import numpy as np
 
 QUATERNION_UNIT_TOLERANCE = 1e-6
-"""A quaternion whose norm differs from 1 by more than this is rejected, never normalised."""
+"""A quaternion whose norm differs from 1 by more than this is rejected, never normalised: the
+one tolerance of every node, the CLI, the guard and the trajectory generator
+(``quaternion_problem``)."""
 
 
 def hat(v: np.ndarray) -> np.ndarray:
@@ -78,7 +80,7 @@ def log_so3(R: np.ndarray) -> np.ndarray:
 
 def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrix of a unit quaternion ``q = (x, y, z, w)`` (see ``check_quaternion``)."""
-    x, y, z, w = (float(c) for c in q)
+    x, y, z, w = q.tolist() if isinstance(q, np.ndarray) else [float(c) for c in q]
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
@@ -113,20 +115,31 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     return np.array((x / n, y / n, z / n, w / n))
 
 
-def check_quaternion(q, tolerance: float = QUATERNION_UNIT_TOLERANCE) -> np.ndarray:
-    """Return ``q`` as a (4,) array after checking it is finite and unit within ``tolerance``.
+def quaternion_problem(x: float, y: float, z: float, w: float) -> str | None:
+    """Why ``(x, y, z, w)`` is not a unit quaternion, or None if it is: the one check.
 
-    Raises ``ValueError`` naming the problem. A non-unit quaternion is an error, not something to
-    normalise: peers that normalise silently corrupt the IK (reference/peers.md §1.5).
+    Unit means | |q| − 1 | <= ``QUATERNION_UNIT_TOLERANCE``; the reason says which of non-finite
+    or not unit (with |q|). Plain float arithmetic, no array: the loop's message conversions run it
+    for every pose and reference. A non-unit quaternion is an error, not something to normalise:
+    peers that normalise silently corrupt the IK (reference/peers.md §1.5).
     """
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if abs(norm - 1.0) <= QUATERNION_UNIT_TOLERANCE:  # False for NaN
+        return None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z) and math.isfinite(w)):
+        return f'quaternion has a non-finite component: {[x, y, z, w]}'
+    return f'quaternion is not unit: |q| = {norm:.9g} (tolerance {QUATERNION_UNIT_TOLERANCE:g})'
+
+
+def check_quaternion(q) -> np.ndarray:
+    """Return ``q`` as a (4,) array after ``quaternion_problem``; raises ``ValueError`` with its
+    reason (or for a wrong number of components)."""
     q = np.asarray(q, dtype=float)
     if q.shape != (4,):
         raise ValueError(f'quaternion must have 4 components (x, y, z, w), got shape {q.shape}')
-    if not np.all(np.isfinite(q)):
-        raise ValueError(f'quaternion has a non-finite component: {q.tolist()}')
-    norm = float(np.linalg.norm(q))
-    if abs(norm - 1.0) > tolerance:
-        raise ValueError(f'quaternion is not unit: |q| = {norm:.9g} (tolerance {tolerance:g})')
+    problem = quaternion_problem(*q.tolist())
+    if problem is not None:
+        raise ValueError(problem)
     return q
 
 

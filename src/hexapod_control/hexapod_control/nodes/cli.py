@@ -38,17 +38,21 @@ from hexapod_control.ros import conversions as ccv
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros.executor import make_executor
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LATCHED_QOS
-from hexapod_kinematics.rotations import euler_zxz_to_matrix, quaternion_to_matrix
+from hexapod_kinematics.rotations import (
+    euler_zxz_to_matrix,
+    quaternion_problem,
+    quaternion_to_matrix,
+)
 
 EXIT_OK, EXIT_REJECTED, EXIT_USAGE, EXIT_TIMEOUT = 0, 1, 2, 3
 
 
 def _rotation(opts) -> np.ndarray:
     if opts.quat is not None:
-        q = np.asarray(opts.quat, float)
-        if not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > 1e-6:
-            raise ValueError(f'--quat must be a finite unit quaternion (x y z w), got {list(q)}')
-        return quaternion_to_matrix(q)
+        problem = quaternion_problem(*opts.quat)
+        if problem is not None:
+            raise ValueError(f'--quat (x y z w): {problem}')
+        return quaternion_to_matrix(opts.quat)
     psi, theta, phi = (math.radians(a) for a in (opts.zxz_deg or (0.0, 0.0, 0.0)))
     return euler_zxz_to_matrix(psi, theta, phi)
 

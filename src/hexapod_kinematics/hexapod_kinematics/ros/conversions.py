@@ -22,9 +22,8 @@ from trajectory_msgs.msg import (
 from hexapod_kinematics.geometry import LEG_NAMES, N_LEGS
 from hexapod_kinematics.ros import cdr
 from hexapod_kinematics.rotations import (
-    QUATERNION_UNIT_TOLERANCE,
-    check_quaternion,
     matrix_to_quaternion,
+    quaternion_problem,
     quaternion_to_matrix,
 )
 
@@ -74,26 +73,27 @@ def _finite3(x: float, y: float, z: float, what: str) -> np.ndarray:
     return v
 
 
+def _rotation(x: float, y: float, z: float, w: float) -> np.ndarray:
+    """The rotation matrix of the quaternion (x, y, z, w); ``rotations.quaternion_problem``
+    decides (non-finite or not unit: MessageError with its reason)."""
+    problem = quaternion_problem(x, y, z, w)
+    if problem is not None:
+        raise MessageError(problem)
+    return quaternion_to_matrix((x, y, z, w))
+
+
 def pose_from_msg(pose: Pose) -> tuple[np.ndarray, np.ndarray]:
     """(p (3,) m, R (3, 3)) of a geometry_msgs/Pose; rejects NaN/Inf and non-unit quaternions."""
     p = _finite3(pose.position.x, pose.position.y, pose.position.z, 'position')
     q = pose.orientation
-    try:
-        q = check_quaternion([q.x, q.y, q.z, q.w])
-    except ValueError as exc:
-        raise MessageError(str(exc)) from None
-    return p, quaternion_to_matrix(q)
+    return p, _rotation(q.x, q.y, q.z, q.w)
 
 
 def transform_from_msg(t: Transform) -> tuple[np.ndarray, np.ndarray]:
     """(p, R) of a geometry_msgs/Transform, validated like ``pose_from_msg``."""
     p = _finite3(t.translation.x, t.translation.y, t.translation.z, 'translation')
     q = t.rotation
-    try:
-        q = check_quaternion([q.x, q.y, q.z, q.w])
-    except ValueError as exc:
-        raise MessageError(str(exc)) from None
-    return p, quaternion_to_matrix(q)
+    return p, _rotation(q.x, q.y, q.z, q.w)
 
 
 def pose_to_msg(p: np.ndarray, R: np.ndarray, out: Pose | None = None) -> Pose:
@@ -315,20 +315,6 @@ _BASE_FRAME_B = BASE_FRAME.encode()
 _PLATFORM_JOINT_B = PLATFORM_JOINT.encode()
 
 
-def _unit_quaternion(q) -> np.ndarray:
-    """The rotation matrix of the (4,) quaternion ``q``; non-finite or non-unit: MessageError."""
-    x, y, z, w = (float(c) for c in q)
-    n2 = x * x + y * y + z * z + w * w
-    if not (abs(n2 - 1.0) <= 2.0 * QUATERNION_UNIT_TOLERANCE):  # also false for NaN
-        if not np.all(np.isfinite(q)):
-            raise MessageError(f'quaternion has a non-finite component: {list(q)}')
-        raise MessageError(
-            f'quaternion is not unit: |q| = {n2**0.5:.9g} '
-            f'(tolerance {QUATERNION_UNIT_TOLERANCE:g})'
-        )
-    return quaternion_to_matrix((x, y, z, w))
-
-
 def _finite(values: np.ndarray, what: str) -> np.ndarray:
     if not math.isfinite(float(values.sum())):
         raise MessageError(f'{what} has a non-finite component: {values.tolist()}')
@@ -385,7 +371,7 @@ def pose_from_cdr(data: bytes):
     except cdr.CdrError as exc:
         raise MessageError(str(exc)) from None
     p = _finite(v[:3], 'position')
-    return stamp, frame.decode(errors='replace'), p, _unit_quaternion(v[3:])
+    return stamp, frame.decode(errors='replace'), p, _rotation(*v[3:].tolist())
 
 
 def twist_from_cdr(data: bytes):
@@ -414,7 +400,7 @@ def reference_from_cdr(data: bytes):
         raise MessageError(f'reference point needs one transform, got {transforms.shape[0]}')
     t = transforms[0]
     p = _finite(t[:3], 'translation')
-    R = _unit_quaternion(t[3:])
+    R = _rotation(*t[3:].tolist())
     twist = _finite(velocities[0], 'velocity') if len(velocities) else np.zeros(6)
     accel = _finite(accelerations[0], 'acceleration') if len(accelerations) else np.zeros(6)
     return stamp, p, R, twist, accel
