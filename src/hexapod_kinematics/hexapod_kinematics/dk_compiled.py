@@ -26,6 +26,7 @@ from hexapod_kinematics.primitives import (
     exp_left_at,
     inverse_jacobian_row,
     lu_factor6,
+    lu_inverse6,
     lu_permute6,
     lu_solve6,
 )
@@ -184,30 +185,10 @@ def _second_derivative_bound(buf, H):
 
 
 @njit(cache=True, error_model='numpy')
-def _inverse_times_permutation(buf):
-    """INV ← U⁻¹ L⁻¹ from the stored factors, so that (J⁻¹)⁻¹ = INV · P (P the row
-    interchanges). Triangular inverses instead of six serial solves: independent products."""
-    for i in range(6):  # L⁻¹, unit lower triangular
-        for j in range(6):
-            buf[INV_L + 6 * i + j] = 1.0 if i == j else 0.0
-        for j in range(i):
-            s = -buf[LU + 6 * i + j]
-            for k in range(j + 1, i):
-                s -= buf[LU + 6 * i + k] * buf[INV_L + 6 * k + j]
-            buf[INV_L + 6 * i + j] = s
-    for i in range(5, -1, -1):  # INV = U⁻¹ L⁻¹ row by row, bottom up: U · INV = L⁻¹
-        for j in range(6):
-            s = buf[INV_L + 6 * i + j]
-            for k in range(i + 1, 6):
-                s -= buf[LU + 6 * i + k] * buf[INV + 6 * k + j]
-            buf[INV + 6 * i + j] = s * buf[U_INV + i]
-
-
-@njit(cache=True, error_model='numpy')
 def _certify(buf):
     """Kantorovich radius at the iterate (``certification._radius_from_constants``). Needs the
     factorisation at the iterate in LU and the residual in ERR."""
-    _inverse_times_permutation(buf)
+    lu_inverse6(buf, LU, buf, U_INV, buf, INV_L, buf, INV)
     # A0 = ‖(J⁻¹)⁻¹‖∞: the column permutation P does not change row sums.
     A0 = 0.0
     for i in range(6):

@@ -148,6 +148,28 @@ def lu_solve6_transposed(lu, lo, piv, po, uinv, uo, x, xo):
 
 
 @njit(cache=True, error_model='numpy')
+def lu_inverse6(lu, lo, uinv, uo, linv, li, inv, io):
+    """inv[io:io + 36] ← U⁻¹ L⁻¹ from the factors of ``lu_factor6`` (linv[li:li + 36] gets L⁻¹),
+    so that A⁻¹ = U⁻¹ L⁻¹ P = inv · P: the inverse with its columns permuted by the
+    interchanges (row sums and ‖·‖∞ need no un-permuting). Triangular inverses instead of six
+    serial solves: independent products (the DK's Kantorovich certification)."""
+    for i in range(6):  # L⁻¹, unit lower triangular
+        for j in range(6):
+            linv[li + 6 * i + j] = 1.0 if i == j else 0.0
+        for j in range(i):
+            s = -lu[lo + 6 * i + j]
+            for k in range(j + 1, i):
+                s -= lu[lo + 6 * i + k] * linv[li + 6 * k + j]
+            linv[li + 6 * i + j] = s
+    for i in range(5, -1, -1):  # inv = U⁻¹ L⁻¹ row by row, bottom up: U · inv = L⁻¹
+        for j in range(6):
+            s = linv[li + 6 * i + j]
+            for k in range(i + 1, 6):
+                s -= lu[lo + 6 * i + k] * inv[io + 6 * k + j]
+            inv[io + 6 * i + j] = s * uinv[uo + i]
+
+
+@njit(cache=True, error_model='numpy')
 def solve6(A, b, x):
     """Solve A x = b once, A (6, 6) and b (6,) not modified, x (6,) (may be b): ``lu_factor6``
     on a copy, declared singular when min |U_kk| <= PIVOT_TOLERANCE · max |A_ij| (or a pivot

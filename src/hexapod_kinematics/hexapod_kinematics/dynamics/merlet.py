@@ -81,12 +81,6 @@ _MESSAGES = {
 
 
 @njit(cache=True)
-def _solve6(A, b, x):
-    """x = A⁻¹ b (``primitives.solve6``, this module's status codes)."""
-    return OK if solve6(A, b, x) == KERNEL_OK else ERR_SINGULAR
-
-
-@njit(cache=True)
 def merlet_terms(p, R, W, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, hx, jinv):
     """Fill Mx = T1 − V1 (6, 6), hx = T2 − V2 (6,) and J⁻¹ (6, 6) at (p, R, W).
 
@@ -219,7 +213,7 @@ def merlet_forward(p, R, W, tau, ext, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, h
         rhs[c] = s
     if not math.isfinite(rhs[0] + rhs[1] + rhs[2] + rhs[3] + rhs[4] + rhs[5]):
         return ERR_INPUT_NONFINITE
-    return _solve6(Mx, rhs, out)
+    return OK if solve6(Mx, rhs, out) == KERNEL_OK else ERR_SINGULAR
 
 
 @njit(cache=True)
@@ -240,7 +234,7 @@ def merlet_inverse(p, R, W, Wd, ext, A, Bp, m, GC_r, I_r, J, g, coriolis, Mx, hx
     for r in range(6):
         for c in range(6):
             JT[r, c] = jinv[c, r]
-    return _solve6(JT, rhs, out)
+    return OK if solve6(JT, rhs, out) == KERNEL_OK else ERR_SINGULAR
 
 
 def combine_rigid_bodies(a: RigidBodyInertia, b: RigidBodyInertia) -> RigidBodyInertia:

@@ -303,6 +303,21 @@ def _singular_values_extremes(M, U):
 
 
 @numba.njit(cache=True, nogil=True)
+def _leg_forces(cf, singular, work, iwork, aux, x_slot, m, m_slot):
+    """Leg forces τ of J_n⁻ᵀ τ = f (f in work[W_F:], the LU of J_n⁻¹ in work[W_LU:]) into
+    aux[x_slot:] and their margins F_max − |τ| into m[m_slot:]; +inf and −inf when singular."""
+    if singular:
+        for i in range(N_LEGS):
+            aux[x_slot + i] = _INF
+            m[m_slot + i] = -_INF
+        return
+    lu_solve6_transposed(work, W_LU, iwork, 0, work, W_UINV, work, W_F)
+    for i in range(N_LEGS):
+        aux[x_slot + i] = work[W_F + i]
+        m[m_slot + i] = cf[O_F_MAX + i] - abs(work[W_F + i])
+
+
+@numba.njit(cache=True, nogil=True)
 def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
     """All margins at the pose (p (3,) m, R (3, 3)) with twist W (6,) and its derivative Wd (6,).
 
@@ -483,15 +498,7 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
         f[3] = -(cx + mex) / L
         f[4] = -(cy + mey) / L
         f[5] = -(cz + mez) / L
-        if singular:
-            for i in range(N_LEGS):
-                aux[X_TAU_STATIC + i] = _INF
-                m[I_STATIC_FORCE + i] = -_INF
-        else:
-            lu_solve6_transposed(work, W_LU, iwork, 0, work, W_UINV, work, W_F)
-            for i in range(N_LEGS):
-                aux[X_TAU_STATIC + i] = f[i]
-                m[I_STATIC_FORCE + i] = cf[O_F_MAX + i] - abs(f[i])
+        _leg_forces(cf, singular, work, iwork, aux, X_TAU_STATIC, m, I_STATIC_FORCE)
 
     if not (want_rates and (enabled & B_ACTUATOR_LIMITS)):
         return S_OK
@@ -571,15 +578,7 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
     f[3] = Mx / L
     f[4] = My / L
     f[5] = Mz / L
-    if singular:
-        for i in range(N_LEGS):
-            aux[X_TAU_DYNAMIC + i] = _INF
-            m[I_FORCE + i] = -_INF
-    else:
-        lu_solve6_transposed(work, W_LU, iwork, 0, work, W_UINV, work, W_F)
-        for i in range(N_LEGS):
-            aux[X_TAU_DYNAMIC + i] = f[i]
-            m[I_FORCE + i] = cf[O_F_MAX + i] - abs(f[i])
+    _leg_forces(cf, singular, work, iwork, aux, X_TAU_DYNAMIC, m, I_FORCE)
     return S_OK
 
 
