@@ -7,7 +7,10 @@
   under ``*/nodes/``, ``*/ros/``, ``hexapod_control/bringup.py`` and ``launch/``: checked on the
   source (every import statement, also inside functions) and by importing every other module in
   a subprocess with those packages blocked, so indirect imports are caught too.
-- Compiled kernels take their primitives from ``hexapod_kinematics.primitives``.
+- Compiled kernels take their primitives from ``hexapod_kinematics.primitives``: no njit
+  function elsewhere is named like one, and none writes one out (AST fingerprints of the
+  formulas: a cross product or 3x3 determinant, Rodrigues' sin/cos pair, the vee of a matrix,
+  an LU elimination or triangular substitution).
 - Each ``package.xml`` declares what its package imports, nothing else.
 - The README's Layout section and DESIGN.md's layout agree with the tree.
 """
@@ -209,6 +212,169 @@ def test_every_package_has_the_ament_python_layout():
             assert (root / rel).is_file(), f'{pkg}: missing {rel}'
         cfg = (root / 'setup.cfg').read_text()
         assert f'$base/lib/{pkg}' in cfg, f'{pkg}: setup.cfg must install scripts to lib/{pkg}'
+
+
+# --- one set of compiled primitives ---------------------------------------------------------
+
+PRIMITIVES = ('hexapod_kinematics', 'hexapod_kinematics/primitives.py')
+PRIMITIVE_NAME = re.compile(
+    r'exp_so3|exp_left|(^|_)exp$|rodrigues|log_so3|log_of|(^|_)log$|cross|(^|_)lu(_|$)|solve6'
+    r'|solve_transposed|(^|_)(back|forward)_subst|quaternion|jacobian_row|jinv_row'
+    r'|check_rotation|rotation_check|is_rotation'
+)
+"""Names of the primitives' formulas (exp/log SO(3), cross, J⁻¹ row, 6x6 LU and solves,
+quaternion <-> matrix, rotation check): taken by ``hexapod_kinematics.primitives`` alone."""
+
+
+def _is_njit(decorator: ast.expr) -> bool:
+    target = decorator.func if isinstance(decorator, ast.Call) else decorator
+    name = target.attr if isinstance(target, ast.Attribute) else getattr(target, 'id', '')
+    return name in ('njit', 'jit')
+
+
+def _compiled_functions():
+    """(id, function node) of every numba-compiled function outside primitives.py."""
+    for pkg, _, path, rel in ALL:
+        if (pkg, rel) == PRIMITIVES:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.FunctionDef) and any(map(_is_njit, node.decorator_list)):
+                yield f'{pkg}/{rel}::{node.name}', node
+
+
+def _atom(node: ast.expr) -> bool:
+    return isinstance(node, (ast.Name, ast.Subscript, ast.Attribute, ast.Constant))
+
+
+def _cross_product(fn: ast.FunctionDef) -> str | None:
+    """A cross product written out (also the cofactors of a 3x3 determinant, and the CB × n of a
+    J⁻¹ row): three differences a_i b_j − a_j b_i over six operands, each used by two of them."""
+    terms = []
+    for node in ast.walk(fn):
+        if (
+            isinstance(node, ast.BinOp)
+            and isinstance(node.op, ast.Sub)
+            and all(
+                isinstance(m, ast.BinOp) and isinstance(m.op, ast.Mult) and _atom(m.left)
+                and _atom(m.right)
+                for m in (node.left, node.right)
+            )
+        ):  # fmt: skip
+            ops = [ast.dump(x) for m in (node.left, node.right) for x in (m.left, m.right)]
+            if len(set(ops)) == 4:
+                terms.append((frozenset(ops), node))
+    for i, (a, na) in enumerate(terms):
+        for j in range(i + 1, len(terms)):
+            b = terms[j][0]
+            if len(a & b) != 2:
+                continue
+            for c, _ in terms[j + 1 :]:
+                union = a | b | c
+                if len(union) == 6 and all(sum(x in t for t in (a, b, c)) == 2 for x in union):
+                    return f'a cross product written out at line {na.lineno}: {ast.unparse(na)}'
+    return None
+
+
+def _rodrigues(fn: ast.FunctionDef) -> str | None:
+    """sin θ and cos θ of the same θ: the exponential map (Rodrigues' a and b)."""
+    seen: dict[str, set[str]] = {}
+    for node in ast.walk(fn):
+        if (
+            isinstance(node, ast.Call)
+            and isinstance(node.func, ast.Attribute)
+            and node.func.attr in ('sin', 'cos')
+            and node.args
+        ):
+            seen.setdefault(ast.dump(node.args[0]), set()).add(node.func.attr)
+    for arg, calls in seen.items():
+        if calls == {'sin', 'cos'}:
+            return f'sin and cos of one angle ({ast.unparse(ast.parse(arg, mode="eval"))}…)'
+    return None
+
+
+def _vee(fn: ast.FunctionDef) -> str | None:
+    """M[2, 1] − M[1, 2], M[0, 2] − M[2, 0], M[1, 0] − M[0, 1] of one matrix: a logarithm or a
+    quaternion of a rotation matrix."""
+    found: dict[str, set[tuple]] = {}
+    for node in ast.walk(fn):
+        if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Sub):
+            sides = []
+            for side in (node.left, node.right):
+                if isinstance(side, ast.Subscript) and isinstance(side.slice, ast.Tuple):
+                    idx = side.slice.elts
+                    if all(isinstance(e, ast.Constant) for e in idx) and len(idx) == 2:
+                        sides.append((ast.unparse(side.value), idx[0].value, idx[1].value))
+            if len(sides) == 2 and sides[0][0] == sides[1][0] and sides[0][1:] == sides[1][:0:-1]:
+                found.setdefault(sides[0][0], set()).add(frozenset(sides[0][1:]))
+    for matrix, pairs in found.items():
+        if pairs >= {frozenset((2, 1)), frozenset((0, 2)), frozenset((1, 0))}:
+            return f'the vee of {matrix} (a log map or a quaternion of a matrix)'
+    return None
+
+
+def _substitution(fn: ast.FunctionDef) -> str | None:
+    """x −= a[..] · b[..] two loops deep: a Gaussian elimination or a triangular solve."""
+
+    def walk(node, depth):
+        for child in ast.iter_child_nodes(node):
+            d = depth + isinstance(child, (ast.For, ast.While))
+            if (
+                d >= 2
+                and isinstance(child, ast.AugAssign)
+                and isinstance(child.op, ast.Sub)
+                and isinstance(child.value, ast.BinOp)
+                and isinstance(child.value.op, ast.Mult)
+                and _atom(child.value.left)
+                and _atom(child.value.right)
+                and isinstance(child.value.right, ast.Subscript)
+            ):
+                return f'an elimination step at line {child.lineno}: {ast.unparse(child)}'
+            found = walk(child, d)
+            if found:
+                return found
+        return None
+
+    return walk(fn, 0)
+
+
+FINGERPRINTS = (_cross_product, _rodrigues, _vee, _substitution)
+COMPILED = list(_compiled_functions())
+
+
+def test_compiled_kernels_are_found():
+    names = {name.split('::')[1] for name, _ in COMPILED}
+    assert {'dk_solve', 'evaluate_pose', 'kinematics', 'servo', 'rk4_finish'} <= names
+
+
+@pytest.mark.parametrize(('name', 'fn'), [pytest.param(n, f, id=n) for n, f in COMPILED])
+def test_compiled_kernels_take_their_primitives_from_the_primitives_module(name, fn):
+    """DESIGN.md: one primitive per formula. A kernel calls ``hexapod_kinematics.primitives``
+    (numba inlines it) instead of naming or writing its own exp/log map, cross product, J⁻¹ row,
+    6x6 LU or solve, quaternion conversion or rotation check."""
+    assert not PRIMITIVE_NAME.search(fn.name), (
+        f'{name} is named like a primitive: put it in hexapod_kinematics/primitives.py'
+    )
+    for fingerprint in FINGERPRINTS:
+        found = fingerprint(fn)
+        assert found is None, f'{name}: {found}; call hexapod_kinematics.primitives instead'
+
+
+def test_the_fingerprints_recognise_every_primitive():
+    """The check could fail: each primitive's own body is caught by one of the fingerprints."""
+    path = ROOT / 'src' / PRIMITIVES[0] / PRIMITIVES[1]
+    tree = ast.parse(path.read_text())
+    bodies = {n.name: n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+    caught = {name: [f.__name__ for f in FINGERPRINTS if f(fn)] for name, fn in bodies.items()}
+    for name in ('cross', 'exp_so3', 'log_so3', 'quaternion_from_matrix', 'check_rotation',
+                 'lu_factor6', '_lu_forward6', '_lu_backward6', 'lu_solve6_transposed',
+                 'lu_inverse6'):  # fmt: skip
+        assert caught[name], f'no fingerprint recognises primitives.{name}'
+    for name in bodies:
+        assert (
+            PRIMITIVE_NAME.search(name)
+            or name.startswith('_')
+            or name in ('inverse_jacobian_row', 'rotate_column')
+        ), f'primitives.{name}: not covered by PRIMITIVE_NAME'
 
 
 # --- the documented layout ------------------------------------------------------------------
