@@ -22,7 +22,8 @@ def inverse_jacobian_from_legs(legs: LegKinematics) -> np.ndarray:
 
 
 def inverse_jacobian(geometry: HexapodGeometry, p: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """(6, 6) inverse kinematic Jacobian J⁻¹ at the pose (p, R) (Merlet eq. 5.30)."""
+    """(6, 6) inverse kinematic Jacobian J⁻¹ at the pose (p, R) (Merlet eq. 5.30); the oracle of
+    the compiled kernels' ``primitives.inverse_jacobian_row``."""
     return inverse_jacobian_from_legs(leg_kinematics(geometry, p, R))
 
 

@@ -1,12 +1,38 @@
 """Compiled (numba) primitives every kernel of the project calls: one function per formula.
 
-SO(3) exponential, rotation checks, quaternion <-> matrix, the 6x6 solve. Kernels call these
-(numba compiles them into each caller); the numpy versions in ``rotations`` and ``jacobian`` stay
-as the tests' oracles. Inside kernels every product and solve is written by hand (numba's ``@``
-needs scipy's BLAS; DESIGN.md).
+DESIGN.md: an exp map, an inverse-Jacobian row, a 6x6 solve written once, called by every
+compiled kernel (``tests/test_architecture.py`` fails on a kernel that names or writes out its
+own). The numpy versions stay as the tests' oracles (``test/test_primitives.py``):
 
-Functions return an integer status (``OK`` or an ``ERR_*`` code) instead of raising and write
-into caller-owned arrays.
+==========================================  ==============================================
+``cross(a, b) -> (3,)``, ``cross_into``     a × b (scalars in, a tuple out; (3,) arrays)
+``inverse_jacobian_row(CB, n) -> (6,)``     [n, CB × n], Merlet eq. 5.30 (``jacobian``)
+``exp_so3(w) -> (9,)``                      Rodrigues, row-major (``rotations.exp_so3``)
+``exp_left(w, R, out)``, ``exp_left_at``    exp(ŵ) R on (3, 3) arrays / a flat buffer block
+``log_so3(M) -> (3,)``                      atan2 form, near π by the symmetric part
+``quaternion_from_matrix(R, out, o)``       Shepperd, w >= 0 (``rotations.matrix_to_...``)
+``check_rotation(p, R, tol)``               status: finite, RᵀR = I within tol, det > 0
+``lu_factor6``, ``lu_permute6``,            6x6 LU with partial pivoting (LAPACK getrf order),
+``lu_solve6``, ``lu_solve6_transposed``,    factor once, solve many (times the stored 1/U_kk),
+``lu_inverse6``                             the factors' inverse (the DK's certification)
+``solve6(A, b, x)``                         one-shot solve on the same factor, dividing by U_kk
+==========================================  ==============================================
+
+Conventions. Vectors go in as scalars and come back as tuples, so a call compiles to straight-line
+code; the hot ones are ``inline='always'`` (numba inlines them into the caller's IR; it does not
+inline across njit functions by itself, and a call, or an array view of the DK's flat buffer, cost
+4-14 % of the DK's 0.34 µs solve). The LU family takes (buffer, offset) pairs for the same reason.
+Every function is ``error_model='numpy'`` (a division by zero gives inf/NaN, the callers' tests
+catch it, nothing raises) and returns an integer status (``OK`` or an ``ERR_*`` code) where it can
+fail, writing into caller-owned arrays. No ``@`` or ``np.linalg`` (numba's need scipy's BLAS;
+DESIGN.md).
+
+Rounding is part of the contract: the lockstep demo's effort stream is bit-identical across
+refactorings, so each primitive keeps the operation order its callers had (``exp_so3``'s diagonal,
+``solve6``'s division); see their docstrings before "simplifying" an expression.
+
+numba's cache keys a kernel on its own source file only: after editing this module, delete the
+callers' caches (``find src -name '*.nb[ic]' -delete``) or they keep the old inlined code.
 """
 
 from __future__ import annotations
@@ -26,6 +52,188 @@ PIVOT_TOLERANCE = 1e-12
 """Relative pivot below which a 6x6 solve is declared singular."""
 ROTATION_TOLERANCE = 1e-6
 """max |RᵀR − I| that ``check_rotation`` accepts: the one tolerance of every kernel's input."""
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def cross(ax, ay, az, bx, by, bz):
+    """a × b of two 3-vectors given as scalars; returns (x, y, z)."""
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
+@njit(cache=True, error_model='numpy')
+def cross_into(a, b, out):
+    """out (3,) = a × b for (3,) arrays (``cross`` on their components); out may be a or b."""
+    out[0], out[1], out[2] = cross(a[0], a[1], a[2], b[0], b[1], b[2])
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def inverse_jacobian_row(cx, cy, cz, nx, ny, nz):
+    """Row i of Merlet's inverse kinematic Jacobian, [n_i, CB_i × n_i] (eq. 5.30, seed L3170):
+    the normalised Plücker vector of leg line i, with c = CB_i (m, base frame, from the
+    platform origin C to the platform joint B_i) and n = n_i the unit leg direction. Returns the
+    six entries; ``jacobian.inverse_jacobian`` is the oracle."""
+    mx, my, mz = cross(cx, cy, cz, nx, ny, nz)
+    return nx, ny, nz, mx, my, mz
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def exp_so3(wx, wy, wz):
+    """exp(ŵ) of the rotation vector w (rad) by Rodrigues: E = I + a ŵ + b ŵ², a = sin θ/θ,
+    b = (1 − cos θ)/θ² (Taylor series below θ² = 1e-16); not Merlet eq. 4.27 as printed, whose v̂
+    has the wrong sign (digest seed-ch1-4 §2.9.2). ``rotations.exp_so3`` is the oracle.
+
+    Returns the nine entries row-major (e00, e01, e02, e10, ..., e22): scalars in, scalars out,
+    so a kernel's call compiles to straight-line code. The diagonal is 1 + b (w_k² − θ²)
+    (ŵ² = w wᵀ − θ² I), the direct kinematics' form since its first version: its large steps
+    (cold starts) keep their bits; the integrators' and the guard's small angles round the same
+    in either form.
+    """
+    t2 = wx * wx + wy * wy + wz * wz
+    if t2 < 1e-16:
+        a = 1.0 - t2 / 6.0
+        b = 0.5 - t2 / 24.0
+    else:
+        t = math.sqrt(t2)
+        a = math.sin(t) / t
+        b = (1.0 - math.cos(t)) / t2
+    return (
+        1.0 + b * (wx * wx - t2),
+        -a * wz + b * wx * wy,
+        a * wy + b * wx * wz,
+        a * wz + b * wx * wy,
+        1.0 + b * (wy * wy - t2),
+        -a * wx + b * wy * wz,
+        -a * wy + b * wx * wz,
+        a * wx + b * wy * wz,
+        1.0 + b * (wz * wz - t2),
+    )
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def rotate_column(E, r0, r1, r2):
+    """E r for E a row-major 9-tuple (as ``exp_so3`` returns) and r = (r0, r1, r2)."""
+    e00, e01, e02, e10, e11, e12, e20, e21, e22 = E
+    return (
+        e00 * r0 + e01 * r1 + e02 * r2,
+        e10 * r0 + e11 * r1 + e12 * r2,
+        e20 * r0 + e21 * r1 + e22 * r2,
+    )
+
+
+@njit(cache=True, error_model='numpy')
+def exp_left(wx, wy, wz, R, out):
+    """out (3, 3) = exp(ŵ) R: R rotated by the base-frame rotation vector w (rad). ``out`` may be
+    ``R`` (each column is read before it is written)."""
+    E = exp_so3(wx, wy, wz)
+    for k in range(3):
+        out[0, k], out[1, k], out[2, k] = rotate_column(E, R[0, k], R[1, k], R[2, k])
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def exp_left_at(wx, wy, wz, buf, o):
+    """``exp_left`` in place on the row-major (3, 3) block buf[o:o + 9] of a flat float buffer
+    (the DK kernel's layout: no array view is made, which costs inside a ~0.4 µs solve)."""
+    E = exp_so3(wx, wy, wz)
+    for k in range(3):
+        buf[o + k], buf[o + 3 + k], buf[o + 6 + k] = rotate_column(
+            E, buf[o + k], buf[o + 3 + k], buf[o + 6 + k]
+        )
+
+
+@njit(cache=True, error_model='numpy')
+def log_so3(M):
+    """Rotation vector (x, y, z), rad, norm in [0, π], of the rotation matrix M (3, 3): the
+    atan2 form, accurate at every angle; near π the axis comes from the symmetric part of M
+    (``rotations.log_so3`` is the oracle)."""
+    vx, vy, vz = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
+    s = 0.5 * math.sqrt(vx * vx + vy * vy + vz * vz)
+    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
+    theta = math.atan2(s, c)
+    if theta < 1e-6:
+        f = 0.5 * (1.0 + theta * theta / 6.0)  # θ / sin θ = 1 + θ²/6 + O(θ⁴)
+        return f * vx, f * vy, f * vz
+    if c > -0.99:
+        f = theta / (2.0 * s)
+        return f * vx, f * vy, f * vz
+    # Near π: (M + Mᵀ)/2 = cos θ I + (1 − cos θ) a aᵀ; its largest column, the sign from vee.
+    k = 0
+    for i in range(1, 3):
+        if M[i, i] > M[k, k]:
+            k = i
+    a0 = 0.5 * (M[0, k] + M[k, 0]) + (1.0 if k == 0 else 0.0) * (0.5 - 0.5 * c)
+    a1 = 0.5 * (M[1, k] + M[k, 1]) + (1.0 if k == 1 else 0.0) * (0.5 - 0.5 * c)
+    a2 = 0.5 * (M[2, k] + M[k, 2]) + (1.0 if k == 2 else 0.0) * (0.5 - 0.5 * c)
+    n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    sign = 1.0 if a0 * vx + a1 * vy + a2 * vz >= 0.0 else -1.0
+    return sign * theta * a0 / n, sign * theta * a1 / n, sign * theta * a2 / n
+
+
+@njit(cache=True, error_model='numpy')
+def quaternion_from_matrix(R, out, offset):
+    """Unit quaternion (x, y, z, w), w >= 0, of R into out[offset:offset + 4] (Shepperd)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0.0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        x = (R[2, 1] - R[1, 2]) / s
+        y = (R[0, 2] - R[2, 0]) / s
+        z = (R[1, 0] - R[0, 1]) / s
+        w = 0.25 * s
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        x = 0.25 * s
+        y = (R[0, 1] + R[1, 0]) / s
+        z = (R[0, 2] + R[2, 0]) / s
+        w = (R[2, 1] - R[1, 2]) / s
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        x = (R[0, 1] + R[1, 0]) / s
+        y = 0.25 * s
+        z = (R[1, 2] + R[2, 1]) / s
+        w = (R[0, 2] - R[2, 0]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        x = (R[0, 2] + R[2, 0]) / s
+        y = (R[1, 2] + R[2, 1]) / s
+        z = 0.25 * s
+        w = (R[1, 0] - R[0, 1]) / s
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    nrm = math.sqrt(x * x + y * y + z * z + w * w)
+    out[offset] = x / nrm
+    out[offset + 1] = y / nrm
+    out[offset + 2] = z / nrm
+    out[offset + 3] = w / nrm
+
+
+@njit(cache=True, error_model='numpy')
+def check_rotation(p, R, tol):
+    """Status of the pose (p (3,) m, R (3, 3)): ERR_POSE_NONFINITE if a component is NaN/Inf
+    (tested on their sum, so an overflowing sum of finite values counts too), ERR_NOT_ROTATION
+    unless max |RᵀR − I| < tol (``ROTATION_TOLERANCE`` for every caller), ERR_REFLECTION if
+    det R < 0, else OK."""
+    s = p[0] + p[1] + p[2]
+    for r in range(3):
+        for c in range(3):
+            s += R[r, c]
+    if not math.isfinite(s):
+        return ERR_POSE_NONFINITE
+    err = 0.0
+    for r in range(3):
+        for c in range(3):
+            d = R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c]
+            if r == c:
+                d -= 1.0
+            err = max(err, abs(d))
+    if not err < tol:
+        return ERR_NOT_ROTATION
+    det = (
+        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
+        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
+        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
+    )
+    if det < 0.0:
+        return ERR_REFLECTION
+    return OK
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -190,186 +398,4 @@ def solve6(A, b, x):
         x[r] = b[r]
     _lu_forward6(M, 0, M, 36, x, 0)
     _lu_backward6(M, 0, M, 42, x, 0, True)
-    return OK
-
-
-@njit(cache=True)
-def quaternion_from_matrix(R, out, offset):
-    """Unit quaternion (x, y, z, w), w >= 0, of R into out[offset:offset + 4] (Shepperd)."""
-    tr = R[0, 0] + R[1, 1] + R[2, 2]
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        x = (R[2, 1] - R[1, 2]) / s
-        y = (R[0, 2] - R[2, 0]) / s
-        z = (R[1, 0] - R[0, 1]) / s
-        w = 0.25 * s
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        x = 0.25 * s
-        y = (R[0, 1] + R[1, 0]) / s
-        z = (R[0, 2] + R[2, 0]) / s
-        w = (R[2, 1] - R[1, 2]) / s
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        x = (R[0, 1] + R[1, 0]) / s
-        y = 0.25 * s
-        z = (R[1, 2] + R[2, 1]) / s
-        w = (R[0, 2] - R[2, 0]) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        x = (R[0, 2] + R[2, 0]) / s
-        y = (R[1, 2] + R[2, 1]) / s
-        z = 0.25 * s
-        w = (R[1, 0] - R[0, 1]) / s
-    if w < 0.0:
-        x, y, z, w = -x, -y, -z, -w
-    nrm = math.sqrt(x * x + y * y + z * z + w * w)
-    out[offset] = x / nrm
-    out[offset + 1] = y / nrm
-    out[offset + 2] = z / nrm
-    out[offset + 3] = w / nrm
-
-
-@njit(cache=True, error_model='numpy', inline='always')
-def cross(ax, ay, az, bx, by, bz):
-    """a × b of two 3-vectors given as scalars; returns (x, y, z)."""
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-
-
-@njit(cache=True, error_model='numpy')
-def cross_into(a, b, out):
-    """out (3,) = a × b for (3,) arrays (``cross`` on their components); out may be a or b."""
-    out[0], out[1], out[2] = cross(a[0], a[1], a[2], b[0], b[1], b[2])
-
-
-@njit(cache=True, error_model='numpy', inline='always')
-def inverse_jacobian_row(cx, cy, cz, nx, ny, nz):
-    """Row i of Merlet's inverse kinematic Jacobian, [n_i, CB_i × n_i] (eq. 5.30, seed L3170):
-    the normalised Plücker vector of leg line i, with c = CB_i (m, base frame, from the
-    platform origin C to the platform joint B_i) and n = n_i the unit leg direction. Returns the
-    six entries; ``jacobian.inverse_jacobian`` is the oracle."""
-    mx, my, mz = cross(cx, cy, cz, nx, ny, nz)
-    return nx, ny, nz, mx, my, mz
-
-
-@njit(cache=True, error_model='numpy', inline='always')
-def exp_so3(wx, wy, wz):
-    """exp(ŵ) of the rotation vector w (rad) by Rodrigues: E = I + a ŵ + b ŵ², a = sin θ/θ,
-    b = (1 − cos θ)/θ² (Taylor series below θ² = 1e-16); not Merlet eq. 4.27 as printed, whose v̂
-    has the wrong sign (digest seed-ch1-4 §2.9.2). ``rotations.exp_so3`` is the oracle.
-
-    Returns the nine entries row-major (e00, e01, e02, e10, ..., e22): scalars in, scalars out,
-    so a kernel's call compiles to straight-line code. The diagonal is 1 + b (w_k² − θ²)
-    (ŵ² = w wᵀ − θ² I), the direct kinematics' form since its first version: its large steps
-    (cold starts) keep their bits; the integrators' and the guard's small angles round the same
-    in either form.
-    """
-    t2 = wx * wx + wy * wy + wz * wz
-    if t2 < 1e-16:
-        a = 1.0 - t2 / 6.0
-        b = 0.5 - t2 / 24.0
-    else:
-        t = math.sqrt(t2)
-        a = math.sin(t) / t
-        b = (1.0 - math.cos(t)) / t2
-    return (
-        1.0 + b * (wx * wx - t2),
-        -a * wz + b * wx * wy,
-        a * wy + b * wx * wz,
-        a * wz + b * wx * wy,
-        1.0 + b * (wy * wy - t2),
-        -a * wx + b * wy * wz,
-        -a * wy + b * wx * wz,
-        a * wx + b * wy * wz,
-        1.0 + b * (wz * wz - t2),
-    )
-
-
-@njit(cache=True, error_model='numpy', inline='always')
-def rotate_column(E, r0, r1, r2):
-    """E r for E a row-major 9-tuple (as ``exp_so3`` returns) and r = (r0, r1, r2)."""
-    e00, e01, e02, e10, e11, e12, e20, e21, e22 = E
-    return (
-        e00 * r0 + e01 * r1 + e02 * r2,
-        e10 * r0 + e11 * r1 + e12 * r2,
-        e20 * r0 + e21 * r1 + e22 * r2,
-    )
-
-
-@njit(cache=True, error_model='numpy')
-def exp_left(wx, wy, wz, R, out):
-    """out (3, 3) = exp(ŵ) R: R rotated by the base-frame rotation vector w (rad). ``out`` may be
-    ``R`` (each column is read before it is written)."""
-    E = exp_so3(wx, wy, wz)
-    for k in range(3):
-        out[0, k], out[1, k], out[2, k] = rotate_column(E, R[0, k], R[1, k], R[2, k])
-
-
-@njit(cache=True, error_model='numpy', inline='always')
-def exp_left_at(wx, wy, wz, buf, o):
-    """``exp_left`` in place on the row-major (3, 3) block buf[o:o + 9] of a flat float buffer
-    (the DK kernel's layout: no array view is made, which costs inside a ~0.4 µs solve)."""
-    E = exp_so3(wx, wy, wz)
-    for k in range(3):
-        buf[o + k], buf[o + 3 + k], buf[o + 6 + k] = rotate_column(
-            E, buf[o + k], buf[o + 3 + k], buf[o + 6 + k]
-        )
-
-
-@njit(cache=True, error_model='numpy')
-def log_so3(M):
-    """Rotation vector (x, y, z), rad, norm in [0, π], of the rotation matrix M (3, 3): the
-    atan2 form, accurate at every angle; near π the axis comes from the symmetric part of M
-    (``rotations.log_so3`` is the oracle)."""
-    vx, vy, vz = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
-    s = 0.5 * math.sqrt(vx * vx + vy * vy + vz * vz)
-    c = 0.5 * (M[0, 0] + M[1, 1] + M[2, 2] - 1.0)
-    theta = math.atan2(s, c)
-    if theta < 1e-6:
-        f = 0.5 * (1.0 + theta * theta / 6.0)  # θ / sin θ = 1 + θ²/6 + O(θ⁴)
-        return f * vx, f * vy, f * vz
-    if c > -0.99:
-        f = theta / (2.0 * s)
-        return f * vx, f * vy, f * vz
-    # Near π: (M + Mᵀ)/2 = cos θ I + (1 − cos θ) a aᵀ; its largest column, the sign from vee.
-    k = 0
-    for i in range(1, 3):
-        if M[i, i] > M[k, k]:
-            k = i
-    a0 = 0.5 * (M[0, k] + M[k, 0]) + (1.0 if k == 0 else 0.0) * (0.5 - 0.5 * c)
-    a1 = 0.5 * (M[1, k] + M[k, 1]) + (1.0 if k == 1 else 0.0) * (0.5 - 0.5 * c)
-    a2 = 0.5 * (M[2, k] + M[k, 2]) + (1.0 if k == 2 else 0.0) * (0.5 - 0.5 * c)
-    n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    sign = 1.0 if a0 * vx + a1 * vy + a2 * vz >= 0.0 else -1.0
-    return sign * theta * a0 / n, sign * theta * a1 / n, sign * theta * a2 / n
-
-
-@njit(cache=True)
-def check_rotation(p, R, tol):
-    """Status of the pose (p (3,) m, R (3, 3)): ERR_POSE_NONFINITE if a component is NaN/Inf
-    (tested on their sum, so an overflowing sum of finite values counts too), ERR_NOT_ROTATION
-    unless max |RᵀR − I| < tol (``ROTATION_TOLERANCE`` for every caller), ERR_REFLECTION if
-    det R < 0, else OK."""
-    s = p[0] + p[1] + p[2]
-    for r in range(3):
-        for c in range(3):
-            s += R[r, c]
-    if not math.isfinite(s):
-        return ERR_POSE_NONFINITE
-    err = 0.0
-    for r in range(3):
-        for c in range(3):
-            d = R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c]
-            if r == c:
-                d -= 1.0
-            err = max(err, abs(d))
-    if not err < tol:
-        return ERR_NOT_ROTATION
-    det = (
-        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
-    )
-    if det < 0.0:
-        return ERR_REFLECTION
     return OK

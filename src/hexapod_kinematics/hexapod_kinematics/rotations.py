@@ -34,7 +34,8 @@ def exp_so3(w: np.ndarray) -> np.ndarray:
     """Rotation matrix of the rotation vector ``w`` (3,), radians (Rodrigues).
 
     Used for the exact pose update of the direct kinematics instead of the book's eq. 4.27 as
-    printed (its v̂ has the wrong sign).
+    printed (its v̂ has the wrong sign). The compiled kernels use ``primitives.exp_so3``; this is
+    its oracle in the tests.
     """
     w = np.asarray(w, dtype=float)
     theta2 = float(w @ w)
@@ -58,7 +59,8 @@ def _vee_and_angle(R: np.ndarray) -> tuple[np.ndarray, float, float, float]:
 def log_so3(R: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) of the rotation matrix ``R``; its norm is in [0, π].
 
-    Accurate near 0 and near π (where the axis comes from the symmetric part of R).
+    Accurate near 0 and near π (where the axis comes from the symmetric part of R). The oracle of
+    the compiled ``primitives.log_so3``.
     """
     R = np.asarray(R, dtype=float)
     vee, s, c, theta = _vee_and_angle(R)

@@ -1,8 +1,8 @@
 """Compiled (numba) kernels of the plant: actuator saturation, friction, the integrators.
 
 What makes the plant a plant; the model kernels (closed-chain kinematics, forces) are in
-``hexapod_kinematics.dynamics.kernels`` and the primitives (SO(3) exp, 6x6 solve) in
-``hexapod_kinematics.primitives``. Kernels return an integer status and write into caller-owned
+``hexapod_kinematics.dynamics.kernels`` and the primitives (SO(3) exp, cross products, 6x6 solve)
+in ``hexapod_kinematics.primitives``. Kernels return an integer status and write into caller-owned
 arrays, as there.
 """
 

@@ -3,7 +3,8 @@
 Small-array numpy calls cost 1-20 µs each on this machine (``np.cross`` of two 3-vectors: 20 µs),
 so the per-call arithmetic around the Pinocchio calls is written as scalar loops compiled once
 (``cache=True``: the first import compiles, later processes load the cache). The primitives
-(rotation check, quaternion of a matrix, 6x6 solve) come from ``hexapod_kinematics.primitives``.
+(rotation check, quaternion of a matrix, J⁻¹ rows, cross products, 6x6 solve) come from
+``hexapod_kinematics.primitives``.
 
 Kernels return an integer status (``OK`` or an ``ERR_*`` code) instead of raising, and write into
 caller-owned arrays; ``closed_chain.py`` turns codes into exceptions. Conventions as there.
