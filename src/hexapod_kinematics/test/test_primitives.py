@@ -14,21 +14,10 @@ import pytest
 from numpy.testing import assert_allclose
 
 from hexapod_kinematics import primitives as prim
+from hexapod_kinematics import rotations as rot
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_kinematics
 from hexapod_kinematics.jacobian import inverse_jacobian
-from hexapod_kinematics.rotations import (
-    QUATERNION_UNIT_TOLERANCE,
-    check_quaternion,
-    exp_so3,
-    log_so3,
-    matrix_to_quaternion,
-    quaternion_problem,
-    quaternion_to_matrix,
-    rot_x,
-    rot_y,
-    rot_z,
-)
 
 RNG_SEED = 20261216
 
@@ -50,17 +39,17 @@ def test_exp_so3_equals_rodrigues_of_the_numpy_oracle(angle):
         w = angle * axis
         E = np.array(prim.exp_so3(*w)).reshape(3, 3)
         # the oracle's diagonal is 1 + b (ŵ²)_kk, the primitive's 1 + b (w_k² − θ²): a few ulp
-        assert_allclose(E, exp_so3(w), rtol=0, atol=1e-15)
+        assert_allclose(E, rot.exp_so3(w), rtol=0, atol=1e-15)
         assert_allclose(E.T @ E, np.eye(3), rtol=0, atol=1e-15)
 
 
 def test_exp_left_rotates_in_the_base_frame_and_may_write_in_place():
     rng = np.random.default_rng(RNG_SEED)
     for w, v in zip(rng.normal(size=(50, 3)), rng.normal(size=(50, 3)), strict=True):
-        R = exp_so3(v)
+        R = rot.exp_so3(v)
         out = np.empty((3, 3))
         prim.exp_left(*w, R, out)
-        assert_allclose(out, exp_so3(w) @ R, rtol=0, atol=1e-15)
+        assert_allclose(out, rot.exp_so3(w) @ R, rtol=0, atol=1e-15)
         same = R.copy()
         prim.exp_left(*w, same, same)
         assert np.array_equal(same, out)
@@ -70,7 +59,7 @@ def test_exp_left_at_is_exp_left_on_a_flat_buffer_block():
     rng = np.random.default_rng(RNG_SEED)
     buf = rng.normal(size=40)  # the block sits at an offset, its neighbours stay untouched
     w = rng.normal(size=3)
-    R = exp_so3(rng.normal(size=3))
+    R = rot.exp_so3(rng.normal(size=3))
     buf[17:26] = R.ravel()
     before = buf.copy()
     prim.exp_left_at(*w, buf, 17)
@@ -84,18 +73,18 @@ def test_exp_left_at_is_exp_left_on_a_flat_buffer_block():
 def test_log_so3_equals_the_numpy_oracle_and_inverts_exp(angle):
     rng = np.random.default_rng(RNG_SEED)
     for axis in _unit(rng, 20):
-        R = exp_so3(angle * axis)
+        R = rot.exp_so3(angle * axis)
         phi = np.array(prim.log_so3(R))
         # near π the axis is conditioned like 1/(π − θ): both forms lose digits there
         atol = 2e-15 if angle < 3.0 else 1e-12
-        assert_allclose(phi, log_so3(R), rtol=0, atol=atol)
+        assert_allclose(phi, rot.log_so3(R), rtol=0, atol=atol)
         assert np.linalg.norm(phi) <= math.pi + 1e-15
         # exp(log R) = R at every angle (at π the sign of the axis is a free choice)
-        assert_allclose(exp_so3(phi), R, rtol=0, atol=atol)
+        assert_allclose(rot.exp_so3(phi), R, rtol=0, atol=atol)
 
 
 def test_log_so3_near_pi_recovers_the_axis_from_the_symmetric_part():
-    for R, axis in ((rot_x(math.pi - 1e-9), [1, 0, 0]), (rot_y(math.pi), [0, 1, 0])):
+    for R, axis in ((rot.rot_x(math.pi - 1e-9), [1, 0, 0]), (rot.rot_y(math.pi), [0, 1, 0])):
         phi = np.array(prim.log_so3(R))
         assert_allclose(np.abs(phi), (math.pi - (1e-9 if axis[0] else 0.0)) * np.array(axis))
 
@@ -117,7 +106,7 @@ def test_inverse_jacobian_row_is_merlet_eq_5_30():
     rng = np.random.default_rng(RNG_SEED)
     for _ in range(20):
         p = g.home_position + rng.normal(scale=0.01, size=3)
-        R = exp_so3(rng.normal(scale=0.1, size=3))
+        R = rot.exp_so3(rng.normal(scale=0.1, size=3))
         legs = leg_kinematics(g, p, R)
         rows = np.array(
             [
@@ -243,19 +232,19 @@ def test_solve6_accepts_a_pivot_just_above_the_tolerance():
     'R',
     [
         pytest.param(np.eye(3), id='trace > 0'),
-        pytest.param(rot_x(3.0), id='R00 largest'),
-        pytest.param(rot_y(3.0), id='R11 largest'),
-        pytest.param(rot_z(3.0), id='R22 largest'),
-        pytest.param(rot_x(math.pi) @ rot_z(0.3), id='w = 0'),
+        pytest.param(rot.rot_x(3.0), id='R00 largest'),
+        pytest.param(rot.rot_y(3.0), id='R11 largest'),
+        pytest.param(rot.rot_z(3.0), id='R22 largest'),
+        pytest.param(rot.rot_x(math.pi) @ rot.rot_z(0.3), id='w = 0'),
     ],
 )
 def test_quaternion_from_matrix_equals_the_numpy_oracle_in_every_branch(R):
     out = np.full(6, np.nan)
     prim.quaternion_from_matrix(R, out, 1)
     q = out[1:5]
-    assert_allclose(q, matrix_to_quaternion(R), rtol=0, atol=1e-15)
+    assert_allclose(q, rot.matrix_to_quaternion(R), rtol=0, atol=1e-15)
     assert q[3] >= 0.0
-    assert_allclose(quaternion_to_matrix(q), R, rtol=0, atol=1e-15)
+    assert_allclose(rot.quaternion_to_matrix(q), R, rtol=0, atol=1e-15)
     assert np.isnan(out[0]) and np.isnan(out[5])
 
 
@@ -263,15 +252,15 @@ def test_quaternion_from_matrix_round_trips_random_rotations():
     rng = np.random.default_rng(RNG_SEED)
     out = np.empty(4)
     for w in rng.normal(scale=1.5, size=(200, 3)):
-        R = exp_so3(w)
+        R = rot.exp_so3(w)
         prim.quaternion_from_matrix(R, out, 0)
-        assert_allclose(out, matrix_to_quaternion(R), rtol=0, atol=1e-15)
+        assert_allclose(out, rot.matrix_to_quaternion(R), rtol=0, atol=1e-15)
 
 
 def test_check_rotation_statuses():
     p = np.zeros(3)
     tol = prim.ROTATION_TOLERANCE
-    assert prim.check_rotation(p, exp_so3(np.array([0.3, -1.0, 2.0])), tol) == prim.OK
+    assert prim.check_rotation(p, rot.exp_so3(np.array([0.3, -1.0, 2.0])), tol) == prim.OK
     assert prim.check_rotation(p, (1.0 + 0.4 * tol) * np.eye(3), tol) == prim.OK
     assert prim.check_rotation(p, (1.0 + 0.6 * tol) * np.eye(3), tol) == prim.ERR_NOT_ROTATION
     assert prim.check_rotation(p, np.diag([1.0, 1.0, -1.0]), tol) == prim.ERR_REFLECTION
@@ -297,18 +286,18 @@ def test_check_rotation_statuses():
     ],
 )
 def test_quaternion_problem_says_why(q, match):
-    problem = quaternion_problem(*q)
+    problem = rot.quaternion_problem(*q)
     assert problem is not None
     assert re.search(match, problem), problem
     with pytest.raises(ValueError, match=match):
-        check_quaternion(q)
+        rot.check_quaternion(q)
 
 
 def test_quaternion_tolerance_is_on_the_norm():
-    for scale, ok in ((1.0 + 0.9 * QUATERNION_UNIT_TOLERANCE, True),
-                      (1.0 - 0.9 * QUATERNION_UNIT_TOLERANCE, True),
-                      (1.0 + 1.1 * QUATERNION_UNIT_TOLERANCE, False),
-                      (1.0 - 1.1 * QUATERNION_UNIT_TOLERANCE, False)):  # fmt: skip
+    for scale, ok in ((1.0 + 0.9 * rot.QUATERNION_UNIT_TOLERANCE, True),
+                      (1.0 - 0.9 * rot.QUATERNION_UNIT_TOLERANCE, True),
+                      (1.0 + 1.1 * rot.QUATERNION_UNIT_TOLERANCE, False),
+                      (1.0 - 1.1 * rot.QUATERNION_UNIT_TOLERANCE, False)):  # fmt: skip
         q = scale * np.array([0.5, -0.5, 0.5, 0.5])
-        assert (quaternion_problem(*q.tolist()) is None) is ok, scale
-    assert_allclose(check_quaternion([0.0, 0.0, 0.0, 1.0]), [0.0, 0.0, 0.0, 1.0])
+        assert (rot.quaternion_problem(*q.tolist()) is None) is ok, scale
+    assert_allclose(rot.check_quaternion([0.0, 0.0, 0.0, 1.0]), [0.0, 0.0, 0.0, 1.0])
