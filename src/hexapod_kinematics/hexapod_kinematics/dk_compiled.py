@@ -8,10 +8,11 @@ factorisation at the result (assembly-mode sign, next call's Jacobian) and the K
 and output), so a call passes two arrays and allocates nothing: numba's dispatch cost grows by
 about 45 ns per array argument on this machine.
 
-Products and the 6x6 LU factor/solve are written out by hand: inside numba kernels ``@``,
-``np.dot`` and ``np.linalg`` would need scipy's BLAS. ``error_model='numpy'``: a division by zero
-gives inf/NaN (caught by the residual and pivot tests) instead of raising, so the kernel never
-raises on numeric trouble.
+Products are written out by hand (inside numba kernels ``@``, ``np.dot`` and ``np.linalg`` would
+need scipy's BLAS); the exponential map, the J⁻¹ rows and the 6x6 LU factor/solve are the shared
+ones of ``hexapod_kinematics.primitives``, which take (buffer, offset) so that nothing here makes
+an array view. ``error_model='numpy'``: a division by zero gives inf/NaN (caught by the residual
+and pivot tests) instead of raising, so the kernel never raises on numeric trouble.
 """
 
 from __future__ import annotations
@@ -20,6 +21,15 @@ import math
 
 import numpy as np
 from numba import njit
+
+from hexapod_kinematics.primitives import (
+    exp_left_at,
+    inverse_jacobian_row,
+    lu_factor6,
+    lu_inverse6,
+    lu_permute6,
+    lu_solve6,
+)
 
 # ---- Buffer layout (float64 indices) -------------------------------------------------------
 # Model: written once at construction.
@@ -128,117 +138,29 @@ def _evaluate(buf, rho_m):
 @njit(cache=True, error_model='numpy')
 def _factor(buf):
     """Build J⁻¹ (rows [n_i, CB_i × n_i], Merlet eq. 5.30) at the iterate and LU-factor it in
-    place (partial pivoting, LAPACK's order). Returns sign(det J⁻¹), or 0 if singular."""
+    place (``primitives.lu_factor6``: partial pivoting, LAPACK's order). Returns sign(det J⁻¹), or
+    0 if singular (min |U_kk| <= pivot_tolerance · max |U_kk|)."""
     for i in range(6):
-        nx = buf[N_VEC + 3 * i]
-        ny = buf[N_VEC + 3 * i + 1]
-        nz = buf[N_VEC + 3 * i + 2]
-        cx = buf[ARM + 3 * i]
-        cy = buf[ARM + 3 * i + 1]
-        cz = buf[ARM + 3 * i + 2]
+        a = ARM + 3 * i
+        n = N_VEC + 3 * i
         r = LU + 6 * i
-        buf[r] = nx
-        buf[r + 1] = ny
-        buf[r + 2] = nz
-        buf[r + 3] = cy * nz - cz * ny
-        buf[r + 4] = cz * nx - cx * nz
-        buf[r + 5] = cx * ny - cy * nx
-    sign = 1.0
-    umax = 0.0
-    umin = math.inf
-    for k in range(6):
-        p = k
-        amax = abs(buf[LU + 6 * k + k])
-        for i in range(k + 1, 6):
-            a = abs(buf[LU + 6 * i + k])
-            if a > amax:
-                amax = a
-                p = i
-        buf[PIV + k] = p
-        if amax == 0.0 or not math.isfinite(amax):
-            return 0
-        if p != k:
-            sign = -sign
-            for j in range(6):
-                t = buf[LU + 6 * k + j]
-                buf[LU + 6 * k + j] = buf[LU + 6 * p + j]
-                buf[LU + 6 * p + j] = t
-        ukk = buf[LU + 6 * k + k]
-        if ukk < 0.0:
-            sign = -sign
-        if amax > umax:
-            umax = amax
-        if amax < umin:
-            umin = amax
-        inv = 1.0 / ukk
-        buf[U_INV + k] = inv
-        for i in range(k + 1, 6):
-            lik = buf[LU + 6 * i + k] * inv
-            buf[LU + 6 * i + k] = lik
-            for j in range(k + 1, 6):
-                buf[LU + 6 * i + j] -= lik * buf[LU + 6 * k + j]
-    if umin <= buf[P_PIVOT_TOL] * umax:
+        buf[r], buf[r + 1], buf[r + 2], buf[r + 3], buf[r + 4], buf[r + 5] = inverse_jacobian_row(
+            buf[a], buf[a + 1], buf[a + 2], buf[n], buf[n + 1], buf[n + 2]
+        )
+    sign, umin, umax = lu_factor6(buf, LU, buf, PIV, buf, U_INV)
+    if umin <= buf[P_PIVOT_TOL] * umax:  # also a zero or non-finite pivot (pivot_min 0)
         return 0
     return int(sign)
 
 
 @njit(cache=True, error_model='numpy')
-def _lu_solve(buf, dst):
-    """Solve J⁻¹ x = buf[dst:dst+6] in place with the stored factors (the back substitution
-    multiplies by the stored 1/U_kk: a division on this serial chain costs ~4x a multiply)."""
-    for k in range(6):
-        p = int(buf[PIV + k])
-        if p != k:
-            t = buf[dst + k]
-            buf[dst + k] = buf[dst + p]
-            buf[dst + p] = t
-    for i in range(1, 6):
-        s = buf[dst + i]
-        for j in range(i):
-            s -= buf[LU + 6 * i + j] * buf[dst + j]
-        buf[dst + i] = s
-    for i in range(5, -1, -1):
-        s = buf[dst + i]
-        for j in range(i + 1, 6):
-            s -= buf[LU + 6 * i + j] * buf[dst + j]
-        buf[dst + i] = s * buf[U_INV + i]
-
-
-@njit(cache=True, error_model='numpy')
 def _apply_step(buf):
-    """p ← p + δp; R ← exp(δθ̂) R (Rodrigues, as ``rotations.exp_so3``; not eq. 4.27 as printed,
-    whose v̂ has the wrong sign: digest seed-ch1-4 §2.9.2)."""
+    """p ← p + δp; R ← exp(δθ̂) R (``primitives.exp_left_at``: Rodrigues, not eq. 4.27 as
+    printed, whose v̂ has the wrong sign: digest seed-ch1-4 §2.9.2)."""
     buf[X] += buf[STEP]
     buf[X + 1] += buf[STEP + 1]
     buf[X + 2] += buf[STEP + 2]
-    wx = buf[STEP + 3]
-    wy = buf[STEP + 4]
-    wz = buf[STEP + 5]
-    t2 = wx * wx + wy * wy + wz * wz
-    if t2 < 1e-16:
-        a = 1.0 - t2 / 6.0
-        b = 0.5 - t2 / 24.0
-    else:
-        t = math.sqrt(t2)
-        a = math.sin(t) / t
-        b = (1.0 - math.cos(t)) / t2
-    # E = I + a ŵ + b ŵ², ŵ² = w wᵀ − t² I
-    e00 = 1.0 + b * (wx * wx - t2)
-    e11 = 1.0 + b * (wy * wy - t2)
-    e22 = 1.0 + b * (wz * wz - t2)
-    e01 = -a * wz + b * wx * wy
-    e10 = a * wz + b * wx * wy
-    e02 = a * wy + b * wx * wz
-    e20 = -a * wy + b * wx * wz
-    e12 = -a * wx + b * wy * wz
-    e21 = a * wx + b * wy * wz
-    for j in range(3):
-        r0 = buf[X + 3 + j]
-        r1 = buf[X + 6 + j]
-        r2 = buf[X + 9 + j]
-        buf[X + 3 + j] = e00 * r0 + e01 * r1 + e02 * r2
-        buf[X + 6 + j] = e10 * r0 + e11 * r1 + e12 * r2
-        buf[X + 9 + j] = e20 * r0 + e21 * r1 + e22 * r2
+    exp_left_at(buf[STEP + 3], buf[STEP + 4], buf[STEP + 5], buf, X + 3)
 
 
 @njit(cache=True, error_model='numpy')
@@ -263,30 +185,10 @@ def _second_derivative_bound(buf, H):
 
 
 @njit(cache=True, error_model='numpy')
-def _inverse_times_permutation(buf):
-    """INV ← U⁻¹ L⁻¹ from the stored factors, so that (J⁻¹)⁻¹ = INV · P (P the row
-    interchanges). Triangular inverses instead of six serial solves: independent products."""
-    for i in range(6):  # L⁻¹, unit lower triangular
-        for j in range(6):
-            buf[INV_L + 6 * i + j] = 1.0 if i == j else 0.0
-        for j in range(i):
-            s = -buf[LU + 6 * i + j]
-            for k in range(j + 1, i):
-                s -= buf[LU + 6 * i + k] * buf[INV_L + 6 * k + j]
-            buf[INV_L + 6 * i + j] = s
-    for i in range(5, -1, -1):  # INV = U⁻¹ L⁻¹ row by row, bottom up: U · INV = L⁻¹
-        for j in range(6):
-            s = buf[INV_L + 6 * i + j]
-            for k in range(i + 1, 6):
-                s -= buf[LU + 6 * i + k] * buf[INV + 6 * k + j]
-            buf[INV + 6 * i + j] = s * buf[U_INV + i]
-
-
-@njit(cache=True, error_model='numpy')
 def _certify(buf):
     """Kantorovich radius at the iterate (``certification._radius_from_constants``). Needs the
     factorisation at the iterate in LU and the residual in ERR."""
-    _inverse_times_permutation(buf)
+    lu_inverse6(buf, LU, buf, U_INV, buf, INV_L, buf, INV)
     # A0 = ‖(J⁻¹)⁻¹‖∞: the column permutation P does not change row sums.
     A0 = 0.0
     for i in range(6):
@@ -298,12 +200,7 @@ def _certify(buf):
     # B0 = ‖(J⁻¹)⁻¹ ERR‖∞ = ‖INV · (P ERR)‖∞.
     for i in range(6):
         buf[TMP + i] = buf[ERR + i]
-    for k in range(6):
-        p = int(buf[PIV + k])
-        if p != k:
-            t = buf[TMP + k]
-            buf[TMP + k] = buf[TMP + p]
-            buf[TMP + p] = t
+    lu_permute6(buf, PIV, buf, TMP)
     B0 = 0.0
     for i in range(6):
         r = 0.0
@@ -434,7 +331,7 @@ def dk_solve(buf, rho_m):
             buf[LU_AGE] = 0.0
         for i in range(6):
             buf[STEP + i] = buf[ERR + i]
-        _lu_solve(buf, STEP)
+        lu_solve6(buf, LU, buf, PIV, buf, U_INV, buf, STEP)
         buf[LU_AGE] += 1.0
         big_t = max(abs(buf[STEP]), abs(buf[STEP + 1]), abs(buf[STEP + 2]))
         big_r = max(abs(buf[STEP + 3]), abs(buf[STEP + 4]), abs(buf[STEP + 5]))
@@ -472,7 +369,7 @@ def dk_twist(buf, rho_dot, out):
         return False
     for i in range(6):
         buf[TMP + i] = rho_dot[i]
-    _lu_solve(buf, TMP)
+    lu_solve6(buf, LU, buf, PIV, buf, U_INV, buf, TMP)
     for i in range(6):
         out[i] = buf[TMP + i]
     return True

@@ -1,8 +1,8 @@
 """Compiled (numba) kernels of the plant: actuator saturation, friction, the integrators.
 
 What makes the plant a plant; the model kernels (closed-chain kinematics, forces) are in
-``hexapod_kinematics.dynamics.kernels`` and the primitives (SO(3) exp, 6x6 solve) in
-``hexapod_kinematics.primitives``. Kernels return an integer status and write into caller-owned
+``hexapod_kinematics.dynamics.kernels`` and the primitives (SO(3) exp, cross products, 6x6 solve)
+in ``hexapod_kinematics.primitives``. Kernels return an integer status and write into caller-owned
 arrays, as there.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from hexapod_kinematics.dynamics.kernels import ERR_FORCE_NONFINITE, OK
-from hexapod_kinematics.primitives import exp_left, solve6
+from hexapod_kinematics.primitives import cross, exp_left, solve6
 
 
 @njit(cache=True)
@@ -126,21 +126,14 @@ def pose_update(dt, p, R, W, p_out, R_out):
     """p_out = p + dt V, R_out = exp(dt Ω) R (exact exponential map, base-frame Ω)."""
     for r in range(3):
         p_out[r] = p[r] + dt * W[r]
-    xi = np.empty(3)
-    for r in range(3):
-        xi[r] = dt * W[3 + r]
-    exp_left(xi, R, R_out)
+    exp_left(dt * W[3], dt * W[4], dt * W[5], R, R_out)
 
 
 @njit(cache=True)
 def dexp_inv(xi, om, out):
     """out = dexp⁻¹_ξ(Ω) = Ω − ½ ξ × Ω + (1/12) ξ × (ξ × Ω) (RKMK, exact to O(|ξ|³))."""
-    c0 = xi[1] * om[2] - xi[2] * om[1]
-    c1 = xi[2] * om[0] - xi[0] * om[2]
-    c2 = xi[0] * om[1] - xi[1] * om[0]
-    d0 = xi[1] * c2 - xi[2] * c1
-    d1 = xi[2] * c0 - xi[0] * c2
-    d2 = xi[0] * c1 - xi[1] * c0
+    c0, c1, c2 = cross(xi[0], xi[1], xi[2], om[0], om[1], om[2])
+    d0, d1, d2 = cross(xi[0], xi[1], xi[2], c0, c1, c2)
     out[0] = om[0] - 0.5 * c0 + d0 / 12.0
     out[1] = om[1] - 0.5 * c1 + d1 / 12.0
     out[2] = om[2] - 0.5 * c2 + d2 / 12.0
@@ -159,7 +152,7 @@ def rk_stage_state(h, p, R, W, K, s, ps, Rs, Ws, xis):
             ps[r] = p[r] + h * K[s - 1, r]
     for c in range(6):
         Ws[c] = W[c] if s == 0 else W[c] + h * K[s - 1, 6 + c]
-    exp_left(xis, R, Rs)
+    exp_left(xis[0], xis[1], xis[2], R, Rs)
 
 
 @njit(cache=True)
@@ -188,7 +181,7 @@ def rk4_finish(dt, p, R, W, K, p_out, R_out, W_out):
         W_out[c] = W[c] + dt / 6.0 * (
             K[0, 6 + c] + 2.0 * K[1, 6 + c] + 2.0 * K[2, 6 + c] + K[3, 6 + c]
         )
-    exp_left(xi, R, R_out)
+    exp_left(xi[0], xi[1], xi[2], R, R_out)
 
 
 @njit(cache=True)

@@ -4,8 +4,10 @@ Why compiled: the guard runs on every reference at the control rate (target ≤ 
 all layers). The numpy version of the same checks costs far more in per-call overhead than in
 arithmetic (about 40 small-array numpy calls; see ``bench/bench_guard.py``, which measures both),
 so the checks are written as scalar loops that numba compiles once (``cache=True``). No BLAS or
-LAPACK is called in the kernels (DESIGN.md: numba's ``@`` needs scipy's BLAS): the 6×6 LU, the
-one-sided Jacobi SVD and the segment distances are written out.
+LAPACK is called in the kernels (DESIGN.md: numba's ``@`` needs scipy's BLAS): the one-sided
+Jacobi SVD and the segment distances are written out here; the rotation check, the J⁻¹ rows, the
+6×6 LU and its transposed solve, cross products and the exponential map are the shared ones of
+``hexapod_kinematics.primitives``.
 
 Layout. Every margin is one slot of a (K,) = (62,) float vector, in the guard's fixed layer order
 (cheap and exact first); ``+inf`` marks a disabled check. Physical units, positive = inside:
@@ -38,6 +40,18 @@ import math
 
 import numba
 import numpy as np
+
+from hexapod_kinematics.primitives import (
+    ERR_POSE_NONFINITE,
+    OK,
+    ROTATION_TOLERANCE,
+    check_rotation,
+    cross,
+    exp_left,
+    inverse_jacobian_row,
+    lu_factor6,
+    lu_solve6_transposed,
+)
 
 N_LEGS = 6
 PAIRS = np.array([(i, j) for i in range(N_LEGS) for j in range(i + 1, N_LEGS)], dtype=np.int64)
@@ -94,10 +108,13 @@ S_OK = 0
 S_NON_FINITE = 1
 S_NOT_A_ROTATION = 2
 
-ROTATION_TOLERANCE = 1e-6
-"""max |RᵀR − I| accepted for a rotation matrix (and det R > 0)."""
 
 WORK_SIZE = 448
+# Blocks of ``work`` used by evaluate_pose's singularity and force layers (the rest is inline).
+W_JN = 48  # (6, 6) J_n⁻¹, row-major
+W_LU = 84  # (6, 6) its LU factors (primitives.lu_factor6)
+W_F = 156  # (6,) right-hand side of a J_n⁻ᵀ solve, then its solution
+W_UINV = 180  # (6,) 1/U_kk
 
 _BLOCKS = (
     ('A', 18),
@@ -232,9 +249,7 @@ def segment_distance(p1, q1, p2, q2):
 @numba.njit(cache=True, nogil=True)
 def _angle(ux, uy, uz, vx, vy, vz):
     """Angle between two vectors (need not be unit), accurate near 0 and π (atan2 form)."""
-    cx = uy * vz - uz * vy
-    cy = uz * vx - ux * vz
-    cz = ux * vy - uy * vx
+    cx, cy, cz = cross(ux, uy, uz, vx, vy, vz)
     return math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), ux * vx + uy * vy + uz * vz)
 
 
@@ -288,59 +303,18 @@ def _singular_values_extremes(M, U):
 
 
 @numba.njit(cache=True, nogil=True)
-def _lu_factor(M, LU, perm):
-    """LU with partial pivoting of the 6×6 ``M``: (P M) = L U stored in ``LU``; row k of P M is row
-    ``perm[k]`` of M. Returns det M (0.0 when a pivot vanishes)."""
-    n = 6
-    for i in range(n):
-        perm[i] = i
-        for j in range(n):
-            LU[i, j] = M[i, j]
-    det = 1.0
-    for k in range(n):
-        piv = k
-        best = abs(LU[k, k])
-        for i in range(k + 1, n):
-            if abs(LU[i, k]) > best:
-                best = abs(LU[i, k])
-                piv = i
-        if best == 0.0:
-            return 0.0
-        if piv != k:
-            for j in range(n):
-                tmp = LU[k, j]
-                LU[k, j] = LU[piv, j]
-                LU[piv, j] = tmp
-            ip = perm[k]
-            perm[k] = perm[piv]
-            perm[piv] = ip
-            det = -det
-        d = LU[k, k]
-        det *= d
-        for i in range(k + 1, n):
-            f = LU[i, k] / d
-            LU[i, k] = f
-            for j in range(k + 1, n):
-                LU[i, j] -= f * LU[k, j]
-    return det
-
-
-@numba.njit(cache=True, nogil=True)
-def _solve_transposed(LU, perm, f, x, y):
-    """Solve Mᵀ x = f with the LU of M from ``_lu_factor`` (Uᵀ y = f, Lᵀ w = y, x[perm] = w)."""
-    n = 6
-    for i in range(n):
-        acc = f[i]
-        for k in range(i):
-            acc -= LU[k, i] * y[k]
-        y[i] = acc / LU[i, i]
-    for i in range(n - 1, -1, -1):
-        acc = y[i]
-        for k in range(i + 1, n):
-            acc -= LU[k, i] * y[k]
-        y[i] = acc
-    for k in range(n):
-        x[perm[k]] = y[k]
+def _leg_forces(cf, singular, work, iwork, aux, x_slot, m, m_slot):
+    """Leg forces τ of J_n⁻ᵀ τ = f (f in work[W_F:], the LU of J_n⁻¹ in work[W_LU:]) into
+    aux[x_slot:] and their margins F_max − |τ| into m[m_slot:]; +inf and −inf when singular."""
+    if singular:
+        for i in range(N_LEGS):
+            aux[x_slot + i] = _INF
+            m[m_slot + i] = -_INF
+        return
+    lu_solve6_transposed(work, W_LU, iwork, 0, work, W_UINV, work, W_F)
+    for i in range(N_LEGS):
+        aux[x_slot + i] = work[W_F + i]
+        m[m_slot + i] = cf[O_F_MAX + i] - abs(work[W_F + i])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -354,28 +328,15 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
         m[k] = _INF
     for k in range(N_AUX):
         aux[k] = 0.0
-    # Input sanity (digest §7.1 item 0): finite numbers, a proper rotation.
-    for r in range(3):
-        if not math.isfinite(p[r]):
-            return S_NON_FINITE
-        for c in range(3):
-            if not math.isfinite(R[r, c]):
-                return S_NON_FINITE
+    # Input sanity (digest §7.1 item 0): finite numbers, a proper rotation (non-finite first).
+    pose = check_rotation(p, R, ROTATION_TOLERANCE)
+    if pose == ERR_POSE_NONFINITE:
+        return S_NON_FINITE
     if want_rates:
         for r in range(6):
             if not (math.isfinite(W[r]) and math.isfinite(Wd[r])):
                 return S_NON_FINITE
-    for r in range(3):
-        for c in range(3):
-            acc = R[0, r] * R[0, c] + R[1, r] * R[1, c] + R[2, r] * R[2, c]
-            if abs(acc - (1.0 if r == c else 0.0)) > ROTATION_TOLERANCE:
-                return S_NOT_A_ROTATION
-    detR = (
-        R[0, 0] * (R[1, 1] * R[2, 2] - R[1, 2] * R[2, 1])
-        - R[0, 1] * (R[1, 0] * R[2, 2] - R[1, 2] * R[2, 0])
-        + R[0, 2] * (R[1, 0] * R[2, 1] - R[1, 1] * R[2, 0])
-    )
-    if detR <= 0.0:
+    if pose != OK:  # not orthonormal, or a reflection
         return S_NOT_A_ROTATION
 
     b = work[0:18].reshape((6, 3))  # CB_i = R b_i, base frame
@@ -477,20 +438,28 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
     # 5. Singularity. J_n⁻¹: rows [n_i, (CB_i × n_i)/L] (Merlet eq. 5.30, rotation columns divided
     # by the characteristic length L, see GuardConfig): dimensionless, maps [V, LΩ] to ρ̇.
     L = cf[O_CHAR_LENGTH]
-    Jn = work[48:84].reshape((6, 6))
-    LU = work[84:120].reshape((6, 6))
+    Jn = work[W_JN : W_JN + 36].reshape((6, 6))
     U = work[120:156].reshape((6, 6))
-    f = work[156:162]
-    x = work[162:168]
-    y = work[168:174]
+    f = work[W_F : W_F + 6]  # right-hand side, then (solved in place) the leg forces
     for i in range(N_LEGS):
-        Jn[i, 0] = n[i, 0]
-        Jn[i, 1] = n[i, 1]
-        Jn[i, 2] = n[i, 2]
-        Jn[i, 3] = (b[i, 1] * n[i, 2] - b[i, 2] * n[i, 1]) / L
-        Jn[i, 4] = (b[i, 2] * n[i, 0] - b[i, 0] * n[i, 2]) / L
-        Jn[i, 5] = (b[i, 0] * n[i, 1] - b[i, 1] * n[i, 0]) / L
-    det_n = _lu_factor(Jn, LU, iwork)
+        j0, j1, j2, j3, j4, j5 = inverse_jacobian_row(
+            b[i, 0], b[i, 1], b[i, 2], n[i, 0], n[i, 1], n[i, 2]
+        )
+        Jn[i, 0] = j0
+        Jn[i, 1] = j1
+        Jn[i, 2] = j2
+        Jn[i, 3] = j3 / L
+        Jn[i, 4] = j4 / L
+        Jn[i, 5] = j5 / L
+    for k in range(36):
+        work[W_LU + k] = work[W_JN + k]
+    sign, umin, _ = lu_factor6(work, W_LU, iwork, 0, work, W_UINV)
+    det_n = 0.0
+    if umin > 0.0:  # no zero pivot: det = sign · Π |U_kk| (the product in pivot order)
+        det_n = 1.0
+        for k in range(N_LEGS):
+            det_n *= work[W_LU + 7 * k]
+        det_n = sign * abs(det_n)
     smin, smax = _singular_values_extremes(Jn, U)
     aux[X_DET_NORMALISED] = det_n
     aux[X_DET] = det_n * L * L * L
@@ -525,18 +494,11 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
         f[0] = -(gx + fex)
         f[1] = -(gy + fey)
         f[2] = -(gz + fez)
-        f[3] = -((ry * gz - rz * gy) + mex) / L
-        f[4] = -((rz * gx - rx * gz) + mey) / L
-        f[5] = -((rx * gy - ry * gx) + mez) / L
-        if singular:
-            for i in range(N_LEGS):
-                aux[X_TAU_STATIC + i] = _INF
-                m[I_STATIC_FORCE + i] = -_INF
-        else:
-            _solve_transposed(LU, iwork, f, x, y)
-            for i in range(N_LEGS):
-                aux[X_TAU_STATIC + i] = x[i]
-                m[I_STATIC_FORCE + i] = cf[O_F_MAX + i] - abs(x[i])
+        cx, cy, cz = cross(rx, ry, rz, gx, gy, gz)
+        f[3] = -(cx + mex) / L
+        f[4] = -(cy + mey) / L
+        f[5] = -(cz + mez) / L
+        _leg_forces(cf, singular, work, iwork, aux, X_TAU_STATIC, m, I_STATIC_FORCE)
 
     if not (want_rates and (enabled & B_ACTUATOR_LIMITS)):
         return S_OK
@@ -553,9 +515,7 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
         rd = n[i, 0] * vbx + n[i, 1] * vby + n[i, 2] * vbz  # ρ̇ = J⁻¹ W, Merlet eq. 5.40
         # a_B = a_C + α × b + Ω × (Ω × b); ρ̈ = n·a_B + (‖v_B‖² − ρ̇²)/ρ (digest §1.7, the
         # corrected form of Merlet eq. 5.51)
-        wbx = Oy * bz - Oz * by
-        wby = Oz * bx - Ox * bz
-        wbz = Ox * by - Oy * bx
+        wbx, wby, wbz = cross(Ox, Oy, Oz, bx, by, bz)
         abx = ax_ + Ay * bz - Az * by + Oy * wbz - Oz * wby
         aby = ay_ + Az * bx - Ax * bz + Oz * wbx - Ox * wbz
         abz = az_ + Ax * by - Ay * bx + Ox * wby - Oy * wbx
@@ -570,9 +530,7 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
     # Rigid-body platform (mass, COM, inertia about the COM): Newton-Euler about C.
     # F_legs = m (a_G − g) − F_ext, a_G = a_C + α × r + Ω × (Ω × r);
     # M_C,legs = I_w α + Ω × I_w Ω − M_ext + r × F_ext + r × F_legs, I_w = R I Rᵀ.
-    wrx = Oy * rz - Oz * ry
-    wry = Oz * rx - Ox * rz
-    wrz = Ox * ry - Oy * rx
+    wrx, wry, wrz = cross(Ox, Oy, Oz, rx, ry, rz)
     agx = ax_ + Ay * rz - Az * ry + Oy * wrz - Oz * wry
     agy = ay_ + Az * rx - Ax * rz + Oz * wrx - Ox * wrz
     agz = az_ + Ax * ry - Ay * rx + Ox * wry - Oy * wrx
@@ -600,17 +558,19 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
             out[0] = R[0, 0] * ux + R[0, 1] * uy + R[0, 2] * uz
             out[1] = R[1, 0] * ux + R[1, 1] * uy + R[1, 2] * uz
             out[2] = R[2, 0] * ux + R[2, 1] * uy + R[2, 2] * uz
-        Mx = Iw_alpha[0] + (Oy * Iw_omega[2] - Oz * Iw_omega[1])
-        My = Iw_alpha[1] + (Oz * Iw_omega[0] - Ox * Iw_omega[2])
-        Mz = Iw_alpha[2] + (Ox * Iw_omega[1] - Oy * Iw_omega[0])
+        cx, cy, cz = cross(Ox, Oy, Oz, Iw_omega[0], Iw_omega[1], Iw_omega[2])  # Ω × I_w Ω
+        Mx = Iw_alpha[0] + cx
+        My = Iw_alpha[1] + cy
+        Mz = Iw_alpha[2] + cz
     else:
         Mx = My = Mz = 0.0
     Fx = Flx + fex
     Fy = Fly + fey
     Fz = Flz + fez
-    Mx += -mex + (ry * Fz - rz * Fy)
-    My += -mey + (rz * Fx - rx * Fz)
-    Mz += -mez + (rx * Fy - ry * Fx)
+    cx, cy, cz = cross(rx, ry, rz, Fx, Fy, Fz)
+    Mx += -mex + cx
+    My += -mey + cy
+    Mz += -mez + cz
     # r × F_ext + r × F_legs = r × (F_legs + F_ext), accumulated above.
     f[0] = Flx
     f[1] = Fly
@@ -618,15 +578,7 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
     f[3] = Mx / L
     f[4] = My / L
     f[5] = Mz / L
-    if singular:
-        for i in range(N_LEGS):
-            aux[X_TAU_DYNAMIC + i] = _INF
-            m[I_FORCE + i] = -_INF
-    else:
-        _solve_transposed(LU, iwork, f, x, y)
-        for i in range(N_LEGS):
-            aux[X_TAU_DYNAMIC + i] = x[i]
-            m[I_FORCE + i] = cf[O_F_MAX + i] - abs(x[i])
+    _leg_forces(cf, singular, work, iwork, aux, X_TAU_DYNAMIC, m, I_FORCE)
     return S_OK
 
 
@@ -713,28 +665,6 @@ def brake_time(cf, W):
 
 
 @numba.njit(cache=True, nogil=True)
-def _exp_so3(wx, wy, wz, R):
-    """R = exp([w]×) (Rodrigues), written into the (3, 3) ``R``."""
-    th2 = wx * wx + wy * wy + wz * wz
-    if th2 < 1e-16:
-        a = 1.0 - th2 / 6.0
-        b = 0.5 - th2 / 24.0
-    else:
-        th = math.sqrt(th2)
-        a = math.sin(th) / th
-        b = (1.0 - math.cos(th)) / th2
-    R[0, 0] = 1.0 - b * (wy * wy + wz * wz)
-    R[1, 1] = 1.0 - b * (wx * wx + wz * wz)
-    R[2, 2] = 1.0 - b * (wx * wx + wy * wy)
-    R[0, 1] = -a * wz + b * wx * wy
-    R[1, 0] = a * wz + b * wx * wy
-    R[0, 2] = a * wy + b * wx * wz
-    R[2, 0] = -a * wy + b * wx * wz
-    R[1, 2] = -a * wx + b * wy * wz
-    R[2, 1] = a * wx + b * wy * wz
-
-
-@numba.njit(cache=True, nogil=True)
 def runtime_check(cf, p, R, W, Wd, enabled, m, aux, band, work, iwork, iout):
     """One reference for the runtime guard: margins, braking profile, braking band.
 
@@ -773,12 +703,9 @@ def runtime_check(cf, p, R, W, Wd, enabled, m, aux, band, work, iwork, iout):
         R_end = work[400:409].reshape((3, 3))
         p_end = work[409:412]
         rho_sum = work[412:418]
-        _exp_so3(W[3] * S, W[4] * S, W[5] * S, work[418:427].reshape((3, 3)))
-        E = work[418:427].reshape((3, 3))
         for r in range(3):
             p_end[r] = p[r] + W[r] * S
-            for c in range(3):
-                R_end[r, c] = E[r, 0] * R[0, c] + E[r, 1] * R[1, c] + E[r, 2] * R[2, c]
+        exp_left(W[3] * S, W[4] * S, W[5] * S, R, R_end)
         evaluate_pose(cf, p_end, R_end, W, Wd, enabled, False, m_end, aux_end, work, iwork)
         for i in range(N_LEGS):
             rho_sum[i] = aux[X_RHO + i] + aux_end[X_RHO + i]
