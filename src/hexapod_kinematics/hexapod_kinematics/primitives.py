@@ -206,6 +206,35 @@ def quaternion_from_matrix(R, out, offset):
 
 
 @njit(cache=True, error_model='numpy')
+def matrix_from_quaternion(q, R):
+    """R (3, 3) of the unit quaternion q (x, y, z, w), as ``rotations.quaternion_to_matrix``
+    (same operations in the same order: the same bits)."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - z * w)
+    R[0, 2] = 2 * (x * z + y * w)
+    R[1, 0] = 2 * (x * y + z * w)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - x * w)
+    R[2, 0] = 2 * (x * z - y * w)
+    R[2, 1] = 2 * (y * z + x * w)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True, error_model='numpy')
+def quaternion_status(q, tol):
+    """OK for a unit quaternion q (x, y, z, w), | |q| − 1 | <= tol (the rule of
+    ``rotations.quaternion_problem``, with ``QUATERNION_UNIT_TOLERANCE``); else
+    ERR_POSE_NONFINITE or ERR_NOT_ROTATION."""
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if abs(norm - 1.0) <= tol:  # False for NaN
+        return OK
+    if not math.isfinite(norm):
+        return ERR_POSE_NONFINITE
+    return ERR_NOT_ROTATION
+
+
+@njit(cache=True, error_model='numpy')
 def check_rotation(p, R, tol):
     """Status of the pose (p (3,) m, R (3, 3)): ERR_POSE_NONFINITE if a component is NaN/Inf
     (tested on their sum, so an overflowing sum of finite values counts too), ERR_NOT_ROTATION

@@ -4,9 +4,10 @@
 float fields (``_Template``). Here the same templates are read and written in one compiled call
 per message: a message is accepted when it has the template's length and constant bytes (names,
 frame, counts: ``_Template.spans``), its floats are finite, and its quaternion (if any) is unit
-within ``rotations.QUATERNION_UNIT_TOLERANCE``. A message that does not match the template (from
-another writer, whose padding is arbitrary, or with its names in another order) is the generic
-reader's in ``conversions``, which also says precisely what is wrong.
+within ``rotations.QUATERNION_UNIT_TOLERANCE`` (the one check, ``primitives.quaternion_status``).
+A message that does not match the template (from another writer, whose padding is arbitrary, or
+with its names in another order) is the generic reader's in ``conversions``, which also says
+precisely what is wrong.
 
 Arrays: ``data`` is ``np.frombuffer(message_bytes, np.uint8)``; ``buf`` an encoder's template as a
 writable uint8 view (``_Template.view``). Float fields may sit at offsets that are not 8-aligned
@@ -21,16 +22,19 @@ import math
 import numpy as np
 from numba import njit
 
-from hexapod_kinematics.primitives import quaternion_from_matrix
+from hexapod_kinematics.primitives import (
+    ERR_POSE_NONFINITE,
+    matrix_from_quaternion,
+    quaternion_from_matrix,
+    quaternion_status,
+)
+from hexapod_kinematics.primitives import OK as P_OK
 from hexapod_kinematics.rotations import QUATERNION_UNIT_TOLERANCE
 
 OK = 0
 BAD_LAYOUT = 1  # length or constant bytes differ from the template: use the generic reader
 NON_FINITE = 2
 NOT_UNIT = 3
-
-QUATERNION_NORM2_TOLERANCE = 2.0 * QUATERNION_UNIT_TOLERANCE
-"""| |q|² − 1 | ≤ this ⇔ | |q| − 1 | ≤ the tolerance, to first order (the loop's fast check)."""
 
 
 @njit(cache=True)
@@ -75,29 +79,11 @@ def finite(values) -> bool:  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def quaternion_status(q) -> int:  # pragma: no cover - compiled
-    """``OK`` for a finite unit quaternion (x, y, z, w), else ``NON_FINITE`` or ``NOT_UNIT``."""
-    n2 = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]
-    if not math.isfinite(n2):
-        return NON_FINITE
-    if not abs(n2 - 1.0) <= QUATERNION_NORM2_TOLERANCE:
-        return NOT_UNIT
-    return OK
-
-
-@njit(cache=True)
-def quaternion_to_rotation(q, R) -> None:  # pragma: no cover - compiled
-    """R (3, 3) of the unit quaternion q (x, y, z, w), as ``rotations.quaternion_to_matrix``."""
-    x, y, z, w = q[0], q[1], q[2], q[3]
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - z * w)
-    R[0, 2] = 2 * (x * z + y * w)
-    R[1, 0] = 2 * (x * y + z * w)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - x * w)
-    R[2, 0] = 2 * (x * z - y * w)
-    R[2, 1] = 2 * (y * z + x * w)
-    R[2, 2] = 1 - 2 * (x * x + y * y)
+def _verdict(status) -> int:  # pragma: no cover - compiled
+    """This module's code for a ``primitives`` status (OK, non-finite, not unit)."""
+    if status == P_OK:
+        return OK
+    return NON_FINITE if status == ERR_POSE_NONFINITE else NOT_UNIT
 
 
 @njit(cache=True)
@@ -128,12 +114,12 @@ def read_pose(data, const, spans, stamp_at, at, p, R):  # pragma: no cover - com
     v = f64(data, at, 7)
     if not finite(v[:3]):
         return NON_FINITE, 0
-    st = quaternion_status(v[3:])
+    st = _verdict(quaternion_status(v[3:], QUATERNION_UNIT_TOLERANCE))
     if st != OK:
         return st, 0
     for i in range(3):
         p[i] = v[i]
-    quaternion_to_rotation(v[3:], R)
+    matrix_from_quaternion(v[3:], R)
     return OK, read_stamp(data, stamp_at)
 
 
@@ -162,12 +148,12 @@ def read_reference(
     a = f64(data, at_accel, 6)
     if not (finite(t[:3]) and finite(w) and finite(a)):
         return NON_FINITE, 0
-    st = quaternion_status(t[3:])
+    st = _verdict(quaternion_status(t[3:], QUATERNION_UNIT_TOLERANCE))
     if st != OK:
         return st, 0
     for i in range(3):
         p[i] = t[i]
-    quaternion_to_rotation(t[3:], R)
+    matrix_from_quaternion(t[3:], R)
     for i in range(6):
         twist[i] = w[i]
         accel[i] = a[i]
