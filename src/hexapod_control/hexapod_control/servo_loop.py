@@ -10,8 +10,11 @@ returns. Its parts:
   ``wait_for_reference`` (lockstep) it waits for both references, so no result depends on which
   process ran first; otherwise (realtime) it takes the newest reference not after tick k. It only
   ever answers the newest complete estimate: a tick the loop fell behind on is not worth answering.
-- ``Watchdog``: after the first command, a measurement whose estimate or reference is older than
-  its timeout is a reason to hold.
+- ``Watchdog``: after the first command, inputs older than their timeout are a reason to hold.
+  They are judged at the measurement before the newest one: after the host stalls, the newest
+  measurement can reach the controller before the estimate computed from it (every node wakes
+  up at once, callbacks in arrival order), and that is no reason to hold. A dead observer is
+  still caught one tick later.
 - ``ServoLoop``: the modes (``computed_torque``, ``pd``, ``hold``), the latched hold (legs held at
   their measured lengths, no direct kinematics needed) and its reset, around the control law
   (``computed_torque.ComputedTorqueController``).
@@ -173,12 +176,13 @@ class ServoLoop:
 
     def measurement(self, stamp: int, lengths: np.ndarray, rates: np.ndarray) -> Command | None:
         """A measurement of the legs: the watchdog's clock, and the input of ``hold``."""
+        previous = stamp if self.measured is None else min(self.measured[0], stamp)
         self.measured = (stamp, lengths, rates)
         if stamp <= self.last_answered_ns or not (self.started or self.mode == 'hold'):
             return None
         if self.mode != 'hold':
             j = self.join
-            reason = self.watchdog.stale(stamp, j.latest_estimate_ns, j.latest_reference_ns)
+            reason = self.watchdog.stale(previous, j.latest_estimate_ns, j.latest_reference_ns)
             if reason is not None:
                 self.enter_hold(reason)
         if self.mode == 'hold':

@@ -94,17 +94,34 @@ def test_the_watchdog_holds_on_a_stale_estimate_and_reset_needs_fresh_inputs():
         assert _estimate(loop, k) is not None
     lengths = np.full(6, 0.5)
     assert loop.measurement(3 * P, lengths, np.zeros(6)) is None  # fresh: nothing to do
-    out = loop.measurement(20 * P, lengths, np.zeros(6))  # no estimate for 18 ms
+    # tick 20 may come before its own estimate: judged at tick 3, the inputs are fresh
+    assert loop.measurement(20 * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+    out = loop.measurement(21 * P, lengths, np.zeros(6))  # tick 20 got no estimate: 18 ms
     assert loop.mode == 'hold' and 'estimate stale (0.018 s)' in loop.hold_reason
-    assert out.hold and out.stamp == 20 * P and loop.law.held == 0.5
+    assert out.hold and out.stamp == 21 * P and loop.law.held == 0.5
     ok, why = loop.reset('computed_torque')
     assert not ok and 'still stale' in why and loop.mode == 'hold'
-    loop.reference(21 * P, _ref(21))
-    assert _estimate(loop, 21) is None  # held: estimates do not command
-    loop.measurement(21 * P, lengths, np.zeros(6))
+    loop.reference(22 * P, _ref(22))
+    assert _estimate(loop, 22) is None  # held: estimates do not command
+    loop.measurement(22 * P, lengths, np.zeros(6))
     ok, why = loop.reset('computed_torque')
     assert ok and why == 'resumed computed_torque' and loop.law.held is None
     assert ('reset_integral',) in loop.law.calls
+
+
+def test_after_a_stall_the_newest_measurement_may_come_before_its_estimate_without_a_hold():
+    loop = _loop(wait=False, est=10 * P)
+    lengths = np.full(6, 0.5)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.measurement(k * P, lengths, np.zeros(6))
+        assert _estimate(loop, k) is not None
+    # the host stalled 40 ms: the plant integrated on, then every node wakes up at once
+    assert loop.measurement(42 * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+    loop.reference(42 * P, _ref(42))
+    out = _estimate(loop, 42)
+    assert out is not None and out.stamp == 42 * P and not out.hold
+    assert loop.measurement(43 * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
 
 
 def test_a_stale_reference_holds_too():

@@ -122,11 +122,12 @@ class LoopStats:
         lat = (ans[ok] - pub[ok]) / 1e3
         in_stall = np.zeros(missed.shape, dtype=bool)
         if self.stalls and missed.any():
+            # The stalls are disjoint and in time order: the one that can overlap tick i's
+            # window [due, due + period) is the last to start before the window ends.
             starts = np.array([s for s, _ in self.stalls], dtype=np.int64)
             ends = np.array([e for _, e in self.stalls], dtype=np.int64)
-            window_end = due + self.period_ns
-            for i in np.nonzero(missed)[0]:
-                in_stall[i] = bool(np.any((starts < window_end[i]) & (ends > due[i])))
+            last = np.searchsorted(starts, due + self.period_ns, side='left') - 1
+            in_stall = (last >= 0) & (ends[np.maximum(last, 0)] > due)
         stall_time = sum(e - s for s, e in self.stalls) * 1e-9
         return LoopSummary(
             ticks=int(missed.size),

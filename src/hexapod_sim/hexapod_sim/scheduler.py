@@ -63,9 +63,10 @@ class TimingConfig:
     record_wait_ns: int = 5_000_000_000
     """The most the handshake waits for the recorder to be ready."""
     record_min_slack_ns: int = 150_000
-    """Realtime: the recorder is drained only this long or longer before the next tick is due."""
+    """Realtime: the slack work (the recorder's drain, the diagnostics) runs only this long or
+    longer before the next tick is due."""
     record_max_lag: int = 20
-    """Realtime: ticks without a drain (the answers keep coming late) before one is forced."""
+    """Realtime: ticks without slack work (the answers keep coming late) before it is forced."""
     drain_ns: int = 500_000_000
     lockstep_poll_s: float = 0.002
     handshake_poll_s: float = 0.01
@@ -121,7 +122,7 @@ class TickScheduler:
         self.phase = HANDSHAKE
         self.k_pub = -1  # the last published tick
         self.k_ready = 0  # the state of this tick is integrated
-        self.k_recorded = -1  # the last tick after which the recorder was drained
+        self.k_slack = -1  # the last tick after which the slack work (recorder, periodic) ran
         self.finished = False  # the run's duration is reached
         self.counted_from = 0  # ticks before this one (the realtime warm-up) are not counted
         self.lockstep_now = config.mode == 'lockstep'  # publish tick k+1 on the answer to k
@@ -246,9 +247,7 @@ class TickScheduler:
         if k != self._k_seen:  # once a tick, while the graph computes
             self._k_seen = k
             self._timeout_at = self.stats.published[k] + self.config.lockstep_timeout_ns
-            if self.config.recording:
-                self._record()
-            self.io.periodic()
+            self._slack_work()
         elif now > self._timeout_at and self.k_ready <= k:
             self.stats.close_tick(k, None)
             self._step(k)
@@ -278,10 +277,10 @@ class TickScheduler:
         due = self._origin + k * P
         rem = due - now
         self._wake = 0
-        if c.recording and self.k_recorded < k - 1 and rem > c.record_min_slack_ns:
+        if self.k_slack < k - 1 and rem > c.record_min_slack_ns:
             answered = self.stats.answered[k - 1] if k - 1 < len(self.stats.answered) else 0
-            if answered or k - 1 - self.k_recorded >= c.record_max_lag:
-                self._record()  # the slack after the answer (or forced: never lose any)
+            if answered or k - 1 - self.k_slack >= c.record_max_lag:
+                self._slack_work()  # after the answer (or forced: never lose any)
                 return NO_WAIT
         if rem > c.busy_wait_ns:
             self._wake = now + rem - c.busy_wait_ns
@@ -297,7 +296,6 @@ class TickScheduler:
         self._close_realtime(k - 1, self._origin + k * P)
         self._publish(k, self._origin + k * P)
         self._rt_k = k + 1
-        self.io.periodic()
         return NO_WAIT
 
     def _close_realtime(self, k: int, deadline_ns: int) -> None:
@@ -340,6 +338,9 @@ class TickScheduler:
         self.io.step(k)
         self.k_ready = k + 1
 
-    def _record(self) -> None:
-        self.io.record()
-        self.k_recorded = self.k_pub
+    def _slack_work(self) -> None:
+        """What waits for the loop to have time: the recorder, then the periodic work."""
+        if self.config.recording:
+            self.io.record()
+        self.io.periodic()
+        self.k_slack = self.k_pub

@@ -50,7 +50,7 @@ class FakeIO:
         self.calls.append(('record', 0))
 
     def periodic(self):
-        pass
+        self.calls.append(('periodic', 0))
 
     def recorder_ready(self, waited_ns):
         return self.ready
@@ -147,6 +147,7 @@ def test_realtime_publishes_on_the_wall_clock_grid_and_counts_a_late_answer_as_a
     sched, io = _scheduler('realtime', busy_wait_ns=200_000, clock_after_answer=False)
     t0 = _handshake(sched, io)
     assert sched.phase == REALTIME
+    assert _at(sched, io, t0) == NO_WAIT  # tick 0 is answered: the slack work first
     wait = _at(sched, io, t0)  # the grid starts now: tick 1 due one period later
     assert wait == pytest.approx((P - 200_000) * 1e-9)
     assert _at(sched, io, t0 + 900_000) == 0.0  # inside the busy-wait window: poll
@@ -201,6 +202,24 @@ def test_warmup_runs_lockstep_then_realtime_and_is_not_counted():
     _at(sched, io, t + 10)
     assert sched.phase == REALTIME and sched.counted_from == 4
     assert ('warmed_up', 4) in io.calls
+
+
+def test_realtime_slack_work_waits_for_the_answer_not_the_measurement():
+    """The diagnostics (``periodic``) run after the tick's answer, not between the measurement
+    and the command that answers it (in one process they would delay that command)."""
+    sched, io = _scheduler('realtime', clock_after_answer=False)
+    t0 = _handshake(sched, io)
+    _at(sched, io, t0)
+    _at(sched, io, t0)
+    io.calls.clear()
+    assert _at(sched, io, t0 + P) == NO_WAIT  # tick 1 published
+    _at(sched, io, t0 + P + 10_000)
+    assert io.names('publish', 'periodic') == [('publish', 1)]  # not yet: no answer
+    _answer(sched, io, 1, t0 + P + 100_000)
+    _at(sched, io, t0 + P + 110_000)
+    assert io.names('publish', 'periodic') == [('publish', 1), ('periodic', 0)]
+    _at(sched, io, t0 + P + 120_000)
+    assert len(io.names('periodic')) == 1  # once a tick
 
 
 def test_realtime_records_in_the_slack_after_an_answer_or_when_it_lags_too_long():

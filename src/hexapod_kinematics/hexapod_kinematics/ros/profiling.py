@@ -2,12 +2,19 @@
 
 ``HEXAPOD_PROFILE=out.json`` (read by ``executor.run_graph``) wraps every subscription, timer and
 service callback of the process's nodes with a thread-CPU clock and writes, at shutdown, each
-callback's count and CPU time, the process's loop-thread CPU while the graph ran, and the ticks
-the plant published (when it is in this process). Thread CPU, not wall time: on a shared VM it
-counts what this thread did, not what the other processes made it wait for.
+callback's count, CPU time and longest call, the process's loop-thread CPU while the graph ran,
+the ticks the plant published (when it is in this process), and the slow calls: every call that
+took longer than ``$HEXAPOD_PROFILE_SLOW_US`` (default 2000 µs) of wall time, with its CPU time
+and the sim time it ran at (the first ``SLOW_KEPT``). Thread CPU, not wall time, for the totals:
+on a shared VM it counts what this thread did, not what the other processes made it wait for;
+a slow call with little CPU was preempted, one with as much CPU as wall time did the work.
 
-The wrapper itself costs about 1 µs per callback (two ``thread_time_ns`` calls): profile runs
-are for shares and before/after comparisons, not for the absolute loop rate.
+A node may also name methods of its own in ``PROFILED_METHODS`` (the plant: the tick work its
+scheduler does outside any callback); they are listed as ``'node method()'``, and when one runs
+inside a callback (the plant's ``step()`` in its command callback) it is counted in both.
+
+The wrapper itself costs about 1 µs per callback (two clock pairs): profile runs are for shares
+and before/after comparisons, not for the absolute loop rate.
 """
 
 from __future__ import annotations
@@ -19,14 +26,20 @@ from collections.abc import Iterable
 from pathlib import Path
 
 ENV = 'HEXAPOD_PROFILE'
+SLOW_ENV = 'HEXAPOD_PROFILE_SLOW_US'
+SLOW_KEPT = 2000
 _cpu = time.thread_time_ns
+_wall = time.perf_counter_ns
 
 
 class CallbackProfile:
-    """Per-callback count and thread-CPU ns of some nodes' callbacks."""
+    """Per-callback count and thread-CPU ns of some nodes' callbacks, and the slow calls."""
 
-    def __init__(self):
-        self.entries: dict[str, list[int]] = {}  # 'node topic' -> [count, cpu_ns]
+    def __init__(self, slow_ns: int = 2_000_000):
+        self.entries: dict[str, list[int]] = {}  # 'node topic' -> [count, cpu_ns, max_cpu_ns]
+        self.slow: list[tuple[int, str, int, int]] = []  # (sim_ns, key, wall_ns, cpu_ns)
+        self.slow_ns = int(slow_ns)
+        self.sim_time = lambda: -1  # the plant's sim time, when it is in this process
         self._loop_cpu0 = _cpu()
         self._wall0 = time.monotonic_ns()
         self._stopped: tuple[int, int] | None = None
@@ -36,7 +49,7 @@ class CallbackProfile:
         """A profile of ``nodes`` when ``$HEXAPOD_PROFILE`` names an output file, else None."""
         if not os.environ.get(ENV):
             return None
-        profile = cls()
+        profile = cls(int(float(os.environ.get(SLOW_ENV, '2000')) * 1000))
         for node in nodes:
             profile.attach(node)
         return profile
@@ -49,17 +62,29 @@ class CallbackProfile:
             timer.callback = self._wrap(f'{name} timer', timer.callback)
         for srv in node.services:
             srv.callback = self._wrap(f'{name} service {srv.srv_name}', srv.callback)
+        for method in getattr(node, 'PROFILED_METHODS', ()):  # work outside callbacks (the plant)
+            setattr(node, method, self._wrap(f'{name} {method}()', getattr(node, method)))
+        if hasattr(node, 'sim_time_ns'):
+            self.sim_time = lambda: node.sim_time_ns
 
     def _wrap(self, key: str, callback):
-        entry = self.entries.setdefault(key, [0, 0])
+        entry = self.entries.setdefault(key, [0, 0, 0])
+        slow = self.slow
 
         def profiled(*args):
             t = _cpu()
+            w = _wall()
             try:
                 return callback(*args)
             finally:
+                dt = _cpu() - t
+                dw = _wall() - w
                 entry[0] += 1
-                entry[1] += _cpu() - t
+                entry[1] += dt
+                if dt > entry[2]:
+                    entry[2] = dt
+                if dw > self.slow_ns and len(slow) < SLOW_KEPT:
+                    slow.append((self.sim_time(), key, dw, dt))
 
         return profiled
 
@@ -78,7 +103,13 @@ class CallbackProfile:
             'loop_thread_cpu_ns': cpu_ns,
             'wall_ns': wall_ns,
             'ticks': ticks,
-            'callbacks': {k: {'count': c, 'cpu_ns': ns} for k, (c, ns) in self.entries.items()},
+            'callbacks': {
+                k: {'count': c, 'cpu_ns': ns, 'max_cpu_ns': top}
+                for k, (c, ns, top) in self.entries.items()
+            },
+            'slow_calls': [
+                {'sim_ns': s, 'callback': k, 'wall_ns': w, 'cpu_ns': c} for s, k, w, c in self.slow
+            ],
         }
         if path.suffix != '.json':  # a directory: one file per process
             path.mkdir(parents=True, exist_ok=True)

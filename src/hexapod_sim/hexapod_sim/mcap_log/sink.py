@@ -27,6 +27,7 @@ import argparse
 import contextlib
 import errno
 import fcntl
+import itertools
 import json
 import os
 import signal
@@ -53,6 +54,8 @@ PIPE_SIZE = 1 << 20
 MAX_BACKLOG = 64 << 20
 """Bytes the owner keeps when the pipe is full before it blocks (never drops a message)."""
 IOV_MAX = 1024
+SEND_BYTES = 256 << 10
+"""The most one ``writev`` offers (~50 µs of copying): a backlog drains over several calls."""
 
 
 class LogSink:
@@ -209,26 +212,41 @@ class LogSink:
             self._send(block=True)
 
     def _send(self, block: bool) -> None:
-        """One ``writev`` of the queued records (the rest stays queued if the pipe is full)."""
-        while self._parts:
-            parts = self._parts
-            if len(parts) > IOV_MAX:
-                parts = [b''.join(parts)]
-            try:
-                sent = os.writev(self._fd, parts)
-            except BlockingIOError:
+        """``writev`` queued records: one call of at most ``IOV_MAX`` parts and ``SEND_BYTES``
+        (so no flush copies or waits much; a backlog drains over several), or with ``block``
+        everything, waiting while the pipe is full. Nothing is joined: a partial write keeps the
+        unsent parts as they are and slices only the one cut in two."""
+        parts = self._parts
+        start = 0  # parts[:start] are in the pipe
+        try:
+            while start < len(parts):
+                batch, size = [], 0
+                for part in itertools.islice(parts, start, start + IOV_MAX):
+                    batch.append(part)
+                    size += len(part)
+                    if size >= SEND_BYTES:
+                        break
+                try:
+                    sent = os.writev(self._fd, batch)
+                except BlockingIOError:
+                    sent = 0
+                except OSError as exc:  # the writer died (EPIPE): say so, with its last words
+                    why = self._last_words(exc)
+                    raise LogError(f'{self.path}: the log writer failed: {why}') from None
+                self._queued -= sent
+                for part in batch:
+                    if sent < len(part):
+                        if sent:  # cut in two: keep its tail in its place
+                            parts[start] = memoryview(part)[sent:]
+                        break
+                    sent -= len(part)
+                    start += 1
                 if not block:
                     return
-                time.sleep(0.0005)
-                continue
-            except OSError as exc:  # the writer died (EPIPE): say so, with its last words
-                why = self._last_words(exc)
-                raise LogError(f'{self.path}: the log writer failed: {why}') from None
-            if sent == self._queued:
-                self._parts, self._queued = [], 0
-                return
-            rest = b''.join(parts)[sent:]  # a partial write: keep the tail
-            self._parts, self._queued = [rest], len(rest)
+                if start < len(parts) and sent == 0:
+                    time.sleep(0.0005)  # the pipe is full: the writer is behind
+        finally:
+            del parts[:start]
 
     def _last_words(self, exc: OSError) -> str:
         with contextlib.suppress(Exception):
@@ -284,57 +302,63 @@ class LogSink:
 # --- the writer process ---------------------------------------------------------------------
 
 
-def _read_exact(stream, n: int) -> bytes | None:
-    out = bytearray()
-    while len(out) < n:
-        chunk = stream.read(n - len(out))
-        if not chunk:
-            return None  # end of the pipe: the owner is gone
-        out += chunk
-    return bytes(out)
+READ_BYTES = 1 << 20
 
 
 def serve(stream, writer: LogWriter) -> bool:
     """Write what ``stream`` carries into ``writer``; True if it ended with the finish record
-    (False: the owner went away first). Finishing the log is the caller's."""
+    (False: the owner went away first). Finishing the log is the caller's.
+
+    The pipe is read in blocks of up to ``READ_BYTES`` and the records parsed out of each block
+    (one ``read`` for hundreds of messages, not three a message)."""
     stamped: dict[int, bool] = {}
     ids: dict[int, int] = {}
-    head = _MESSAGE.size - 1
+    write = writer.write
+    unpack_message, unpack_channel = _MESSAGE.unpack_from, _CHANNEL.unpack_from
+    head_m, head_c = _MESSAGE.size, _CHANNEL.size
+    buf = b''
+    read = getattr(stream, 'read1', stream.read)
     while True:
-        kind = stream.read(1)
-        if not kind:
-            return False
-        if kind == b'M':
-            raw = _read_exact(stream, head)
-            if raw is None:
-                return False
-            _, cid, log_time, publish_time, n = _MESSAGE.unpack(b'M' + raw)
-            data = _read_exact(stream, n)
-            if data is None:
-                return False
-            if publish_time == DERIVE:
-                publish_time = cdr_stamp_ns(data) if stamped[cid] else log_time
-            writer.write(ids[cid], log_time, data, publish_time)
-        elif kind == b'C':
-            raw = _read_exact(stream, _CHANNEL.size - 1)
-            if raw is None:
-                return False
-            _, cid, n = _CHANNEL.unpack(b'C' + raw)
-            body = _read_exact(stream, n)
-            if body is None:
-                return False
-            spec = json.loads(body)
-            ids[cid] = writer.add_channel(
-                spec['topic'],
-                spec['type_name'],
-                spec['qos_profiles'],
-                type_hash=spec['type_hash'],
-            )
-            stamped[cid] = starts_with_stamp(writer.definition(spec['type_name']))
-        elif kind == _FINISH:
-            return True
-        else:
-            raise LogError(f'corrupt log stream: record type {kind!r}')
+        block = read(READ_BYTES)
+        if not block:
+            return False  # the end of the pipe: the owner is gone (a partial record is lost)
+        buf = buf + block if buf else block
+        pos, end = 0, len(buf)
+        while pos < end:
+            kind = buf[pos]
+            if kind == 77:  # b'M'
+                if end - pos < head_m:
+                    break
+                _, cid, log_time, publish_time, n = unpack_message(buf, pos)
+                stop = pos + head_m + n
+                if stop > end:
+                    break
+                data = buf[pos + head_m : stop]
+                if publish_time == DERIVE:
+                    publish_time = cdr_stamp_ns(data) if stamped[cid] else log_time
+                write(ids[cid], log_time, data, publish_time)
+                pos = stop
+            elif kind == 67:  # b'C'
+                if end - pos < head_c:
+                    break
+                _, cid, n = unpack_channel(buf, pos)
+                stop = pos + head_c + n
+                if stop > end:
+                    break
+                spec = json.loads(buf[pos + head_c : stop])
+                ids[cid] = writer.add_channel(
+                    spec['topic'],
+                    spec['type_name'],
+                    spec['qos_profiles'],
+                    type_hash=spec['type_hash'],
+                )
+                stamped[cid] = starts_with_stamp(writer.definition(spec['type_name']))
+                pos = stop
+            elif kind == 70:  # b'F'
+                return True
+            else:
+                raise LogError(f'corrupt log stream: record type {bytes([kind])!r}')
+        buf = buf[pos:]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -93,6 +93,11 @@ topic, and most of them are statuses at a few Hz)."""
 class PlantNode(Node):
     """Thin shell over ``PlantSimulator`` and ``TickScheduler``; runs the loop (``run``)."""
 
+    PROFILED_METHODS = (
+        'measure', 'send_clock', 'send_measurement', 'send_extras', 'step', 'record', 'periodic'
+    )  # fmt: skip
+    """The scheduler's work outside callbacks, timed under ``$HEXAPOD_PROFILE``."""
+
     def __init__(self, **kwargs):
         super().__init__('plant', **kwargs)
         preset = declare_robot(self)
@@ -367,6 +372,11 @@ class PlantNode(Node):
         self.realtime = realtime.apply(self.realtime_settings)  # the DDS threads exist now
         for warning in self.realtime.warnings:
             self.get_logger().warning(warning)
+        if self.realtime.priority and sched.config.busy_wait_ns:
+            # A FIFO thread that polls never yields: the kernel's RT throttling then stops it
+            # for 50 ms a second (measured here: a brake each second at 5 kHz). It sleeps in
+            # the executor's wait instead, and a FIFO thread wakes up on time.
+            sched.config = dataclasses.replace(sched.config, busy_wait_ns=0)
         ok = self.context.ok  # 1.8 µs a call (a lock): checked every 64 iterations;
         n = 0  # spin_once raises ExternalShutdownException on SIGINT/SIGTERM anyway
         try:

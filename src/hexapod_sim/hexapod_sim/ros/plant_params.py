@@ -58,7 +58,8 @@ def declare_timing(node: Node, mode: str, period_ns: int, recording: bool) -> Ti
             node,
             'timing.busy_wait',
             1e-3,
-            'realtime: busy-wait this long before each tick (sleep before), s',
+            'realtime: poll this long before each tick (sleep before), s; none with '
+            'SCHED_FIFO in effect (the kernel throttles a polling FIFO thread)',
             0.0,
             1.0,
         ),
