@@ -298,3 +298,52 @@ def test_random_streams_never_output_an_unsafe_reference(config):
         stopped += int(states[-1].latched)
     assert 3 <= stopped <= 11  # the sample has both outcomes
     assert kn.K == 62
+
+
+def _guard_state(guard):
+    last = guard._last
+    return (
+        guard.mode,
+        guard.fault,
+        guard._t_prev,
+        guard._last_t,
+        guard._last_brake_time,
+        guard._measured_ok,
+        None if last is None else tuple(np.concatenate([last.position, last.rotation.ravel()])),
+    )
+
+
+def test_the_fast_path_decides_and_leaves_the_state_exactly_as_update(config, left):
+    """``try_pass`` then (when it declines) ``update`` against ``update`` alone, on random
+    streams that pass, leave the limits, jump, run time backwards and carry measured poses in
+    and out of their stop band: the same outputs and the same guard state at every step."""
+    rng = np.random.default_rng(11)
+    h = config.geometry.home_position
+    fast_taken = declined = 0
+    for trial in range(8):
+        slow, fast = (RuntimeGuard(config, initial=_rest(h)) for _ in range(2))
+        V = rng.normal(size=3) * 0.04
+        Om = rng.normal(size=3) * 0.3
+        t = 0.0
+        for k in range(1, 400):
+            t += DT if rng.random() > 0.01 else -DT  # now and then time runs backwards
+            s = k * DT
+            p = h + V * s
+            if rng.random() < 0.005:
+                p = p + 0.01  # a jump
+            ref = PathSample(p, exp_so3(Om * s), np.r_[V, Om], np.zeros(6))
+            measured = None
+            if k % 3:
+                mp = p + (0.02 if (trial == 5 and k > 200) else 0.0)  # far off: stop band
+                measured = (mp, ref.rotation.copy())
+            out_slow, _ = slow.update(t, ref, measured)
+            args = (ref.position, ref.rotation, ref.twist, ref.acceleration, measured)
+            if fast.try_pass(t, *args):
+                fast_taken += 1
+                assert out_slow is ref  # update passed the very same reference
+            else:
+                declined += 1
+                out_fast, _ = fast.update(t, ref, measured)
+                assert (out_fast is ref) == (out_slow is ref)
+            assert _guard_state(fast) == _guard_state(slow)
+    assert fast_taken > 1000 and declined > 100

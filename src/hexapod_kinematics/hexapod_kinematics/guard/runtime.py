@@ -429,6 +429,40 @@ class RuntimeGuard:
             return reference, self._state(t, report, measured_report, True)
         return None, self._state(t, report, measured_report, True)
 
+    def try_pass(self, t: float, p, R, W, Wd, measured_pose=None) -> bool:
+        """The loop's fast path: pass the reference (p, R, W, Wd: float64 arrays of shapes (3,),
+        (3, 3), (6,), (6,)) at time ``t`` if ``update`` would pass it with nothing to report,
+        and return True, with the guard's state exactly as ``update`` would leave it. Otherwise
+        change nothing and return False: the caller then runs ``update``, which decides (and
+        says) what is wrong. Only the checks, none of the reports: ~20 µs instead of ~50.
+
+        ``measured_pose``: (position (3,), rotation (3, 3)) float64 arrays, or None."""
+        if self._mode != PASSING or self._fault is not None:
+            return False
+        if not t >= self._t_prev or not math.isfinite(t):  # NaN fails the first test
+            return False
+        ev = self._ev
+        if measured_pose is not None:
+            mp, mR = measured_pose
+            status = ev.check_into(
+                mp, mR, self._zero6, self._zero6, False, self._measured_m, self._measured_aux
+            )
+            if status != kn.S_OK or (self._measured_m < self.config.measured_stop_band).any():
+                return False
+        status, first_v, first_band = ev.runtime_check(p, R, W, Wd)
+        if status != kn.S_OK or first_v >= 0 or first_band >= 0:
+            return False
+        if self._continuity(t, p, R, W) is not None:
+            return False
+        self._t_prev = t
+        if measured_pose is not None:
+            self._measured_ok = True
+            self._measured_reason = ''
+        self._last = PathSample(p, R, W, Wd)
+        self._last_t = t
+        self._last_brake_time = float(ev.aux[kn.X_BRAKE_TIME])
+        return True
+
     def reset(self, t: float) -> tuple[bool, str]:
         """Clear the latched fault if the condition has cleared (module docstring).
 

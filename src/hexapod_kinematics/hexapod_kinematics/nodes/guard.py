@@ -111,13 +111,12 @@ class GuardNode(Node):
     def on_reference(self, data: bytes) -> None:
         try:
             stamp, p, R, twist, accel = cv.reference_from_cdr(data)
-            sample = PathSample(p, R, twist, accel)
         except cv.MessageError as exc:
             # A malformed reference is an input fault: the guard brakes from the last safe one.
             self.log('error', f'malformed reference: {exc}')
             stamp = self.last_reference_ns + self.period_ns
             nan = np.full(6, np.nan)
-            sample = PathSample(nan[:3], np.full((3, 3), np.nan), nan, nan)
+            p, R, twist, accel = nan[:3], np.full((3, 3), np.nan), nan, nan
         again = self.answers.recall(stamp)
         if again is not None:  # a repeated tick: the same answer again
             self.pub.publish(again)
@@ -126,14 +125,17 @@ class GuardNode(Node):
         measured = None
         if self.measured is not None and self.measured[0] <= stamp:
             measured = (self.measured[1], self.measured[2])
-        safe, state = self.guard.update(stamp * 1e-9, sample, measured)
+        # Most ticks: the reference passes and there is nothing to report (the fast path, the
+        # same decision and state as update()); the state's ticks and anything else: update().
+        if stamp - self.last_state_ns < self.state_period_ns and self.guard.try_pass(
+            stamp * 1e-9, p, R, twist, accel, measured
+        ):
+            self._send(stamp, p, R, twist, accel)
+            self.passed += 1
+            return
+        safe, state = self.guard.update(stamp * 1e-9, PathSample(p, R, twist, accel), measured)
         if safe is not None:
-            data = self.writer.reference_bytes(
-                stamp, safe.position, safe.rotation, safe.twist, safe.acceleration
-            )
-            self.pub.publish(data)
-            self.answers.remember(stamp, data)
-            self.reference_pose = (safe.position, safe.rotation)
+            self._send(stamp, safe.position, safe.rotation, safe.twist, safe.acceleration)
             if state.mode == 'passing':
                 self.passed += 1
             else:
@@ -144,6 +146,12 @@ class GuardNode(Node):
                 self.get_logger().error(f'guard stop: {state.fault.message}')
             self._publish_state(stamp, state)
             self.last_signature = signature
+
+    def _send(self, stamp: int, p, R, twist, accel) -> None:
+        data = self.writer.reference_bytes(stamp, p, R, twist, accel)
+        self.pub.publish(data)
+        self.answers.remember(stamp, data)
+        self.reference_pose = (p, R)
 
     def _publish_state(self, stamp: int, state) -> None:
         level = 'ERROR' if state.latched else ('WARN' if state.warnings else 'OK')
