@@ -1,16 +1,22 @@
-"""Offline all-solutions search on the book's TSSM with 16 assembly modes (Merlet §4.3.1.3)."""
+"""Every solution of the direct kinematics: the homotopy on random 6-6 robots (40, Merlet
+§4.3.5.1) and on the book's TSSM (16, §4.3.1.3), and the multistart search."""
 
 import math
 
 import numpy as np
 import pytest
 
-from hexapod_kinematics.assembly_modes import assembly_modes
+from hexapod_kinematics.assembly_modes import (
+    GENERIC_SOLUTIONS,
+    all_assembly_modes,
+    assembly_modes,
+    start_system,
+)
 from hexapod_kinematics.direct_kinematics import DirectKinematics
 from hexapod_kinematics.geometry import HexapodGeometry, load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.jacobian import inverse_jacobian
-from hexapod_kinematics.rotations import euler_zxz_to_matrix, rotation_angle_between
+from hexapod_kinematics.rotations import euler_zxz_to_matrix, exp_so3, rotation_angle_between
 
 # Table 4.3 (seed L2263-L2271), cm -> m. The platform joints coincide in pairs.
 TSSM_A = (
@@ -121,3 +127,181 @@ def test_general_preset_modes_include_the_true_pose_and_match_dk():
         assert np.max(np.abs(leg_lengths(g, m.position, m.rotation) - rho)) <= 1e-12
     r = DirectKinematics(g).solve(rho, p + 1e-4, R)
     assert np.max(np.abs(r.position - best.position)) < 1e-9
+
+
+# ---- Every solution: the Study-parameter homotopy ---------------------------------------------
+
+
+def _random_robot(seed: int):
+    """A seeded random non-planar 6-6 in metres (anchors near circles of 0.2 m and 0.1 m, ±3 cm
+    out of plane) and a random pose about 0.45 m above the base; (A, B, p, R, leg lengths)."""
+    rng = np.random.default_rng(seed)
+    angles = np.sort(rng.uniform(0, 2 * np.pi, size=(2, 6)), axis=1)
+    A = np.stack([0.2 * np.cos(angles[0]), 0.2 * np.sin(angles[0]), np.zeros(6)], 1)
+    B = np.stack([0.1 * np.cos(angles[1]), 0.1 * np.sin(angles[1]), np.zeros(6)], 1)
+    A += rng.normal(scale=0.03, size=(6, 3))
+    B += rng.normal(scale=0.02, size=(6, 3))
+    p = np.array([0.0, 0.0, 0.45]) + rng.normal(scale=0.03, size=3)
+    R = exp_so3(rng.normal(scale=0.2, size=3))
+    rho = np.linalg.norm(p + B @ R.T - A, axis=1)
+    return A, B, p, R, rho
+
+
+def _complex_leg_lengths_squared(study: np.ndarray, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """ρ_i² of complex Study coordinates (n, 8), from the pose they stand for (independent of the
+    kernel's quadrics): R from the quaternion x, t = 2 y x̄ / x·x, complex bilinear products."""
+    x0, xv, y0, yv = study[:, 0], study[:, 1:4], study[:, 4], study[:, 5:8]
+    N = np.sum(study[:, :4] ** 2, axis=1)
+    w, (x, y, z) = x0, xv.T
+    R = (
+        np.stack(
+            [
+                np.stack(
+                    [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)], -1
+                ),
+                np.stack(
+                    [2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)], -1
+                ),
+                np.stack(
+                    [2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z], -1
+                ),
+            ],
+            axis=1,
+        )
+        / N[:, None, None]
+    )
+    t = 2.0 * (x0[:, None] * yv - y0[:, None] * xv + np.cross(xv, yv)) / N[:, None]
+    legs = t[:, None, :] + np.einsum('nij,kj->nki', R, B) - A
+    return np.sum(legs**2, axis=2)
+
+
+def test_start_system_has_40_certified_solutions_from_128_paths_L2436():
+    start = start_system()
+    assert start.paths == 128
+    assert start.solutions.shape == (GENERIC_SOLUTIONS, 8) == (40, 8)
+    D = np.max(np.abs(start.solutions[:, None] - start.solutions[None]), axis=2)
+    np.fill_diagonal(D, np.inf)
+    assert D.min() > 1e-3
+
+
+@pytest.mark.parametrize(
+    'seed', [pytest.param(k, id=f'random-6-6-{k}-40-L2436') for k in range(20)]
+)
+def test_random_6_6_robot_has_40_certified_solutions_with_the_true_pose(seed):
+    A, B, p, R, rho = _random_robot(seed)
+    centred = np.vstack([A - A.mean(0), B - B.mean(0)])
+    assert np.linalg.svd(A - A.mean(0), compute_uv=False)[2] > 1e-3  # base not planar
+    assert np.linalg.svd(B - B.mean(0), compute_uv=False)[2] > 1e-3  # platform not planar
+    assert centred.shape == (12, 3)
+    r = all_assembly_modes((A, B), rho, seed=seed)
+    assert r.n_finite == 40 and r.solutions.shape == (40, 8)
+    assert r.certified and r.complete and r.n_failed == 0
+    assert np.max(r.residuals) <= 1e-10 and r.max_residual <= 1e-10
+    # distinct, and the complex ones in conjugate pairs (real coefficients)
+    D = np.max(np.abs(r.solutions[:, None] - r.solutions[None]), axis=2)
+    np.fill_diagonal(D, np.inf)
+    assert D.min() > 1e-6
+    complex_ = r.solutions[~r.is_real]
+    for z in complex_:
+        assert np.min(np.max(np.abs(complex_ - z.conj()), axis=1)) < 1e-8
+    assert r.n_real == int(r.is_real.sum()) and r.n_real % 2 == 0
+    # every solution satisfies the leg equations, checked through its pose
+    rho2 = _complex_leg_lengths_squared(r.solutions, A, B)
+    assert np.max(np.abs(rho2 - rho**2)) < 1e-11
+    for m in r.modes:
+        assert (
+            np.max(np.abs(np.linalg.norm(m.position + B @ m.rotation.T - A, axis=1) - rho)) < 1e-12
+        )
+    # the pose that generated the lengths is one of the real solutions
+    k = int(np.argmin([np.max(np.abs(m.position - p)) for m in r.modes]))
+    assert np.max(np.abs(r.modes[k].position - p)) < 1e-10
+    assert rotation_angle_between(r.modes[k].rotation, R) < 1e-10
+
+
+@pytest.fixture(scope='module')
+def tssm_homotopy(tssm):
+    g, rho, _ = tssm
+    return all_assembly_modes(g, rho)
+
+
+def test_tssm_has_16_finite_solutions_all_real_the_multistart_ones_L2192(tssm, tssm_homotopy):
+    """The same solver on the TSSM (at most 16, seed L2192): 16 finite, all real, the other 24 of
+    the 40 paths at infinity (x·x → 0), and the modes are the multistart search's."""
+    modes = tssm[2]
+    r = tssm_homotopy
+    assert (r.n_finite, r.n_real, r.n_at_infinity, r.n_failed) == (16, 16, 24, 0)
+    assert r.certified and not r.complete  # complete means 40; the TSSM has 16
+    assert r.runs == 2  # fewer than 40: a second γ confirms
+    assert r.max_residual <= 1e-12
+    for m in r.modes:
+        dp = [np.max(np.abs(m.position - o.position)) for o in modes]
+        k = int(np.argmin(dp))
+        assert dp[k] < 1e-9
+        assert rotation_angle_between(m.rotation, modes[k].rotation) < 1e-9
+        assert m.assembly_mode_sign == modes[k].assembly_mode_sign
+
+
+@pytest.mark.parametrize(
+    'row', [pytest.param(r, id=f'Table4.4-{k + 1}-L{2278 + k}') for k, r in enumerate(TABLE_4_4)]
+)
+def test_table_4_4_modes_are_homotopy_solutions(tssm_homotopy, row):
+    p, R = _pose(row)
+    modes = tssm_homotopy.modes
+    dp = [np.max(np.abs(m.position - p)) for m in modes]
+    k = int(np.argmin(dp))
+    assert dp[k] < 1.5e-6
+    assert math.degrees(rotation_angle_between(modes[k].rotation, R)) < 5e-4
+
+
+def test_total_degree_homotopy_and_another_gamma_give_the_same_40():
+    A, B, _, _, rho = _random_robot(101)
+    ref = all_assembly_modes((A, B), rho)
+    for other in (
+        all_assembly_modes((A, B), rho, method='total_degree'),
+        all_assembly_modes((A, B), rho, seed=7),
+    ):
+        assert other.complete
+        for z in ref.solutions:
+            assert np.min(np.max(np.abs(other.solutions - z), axis=1)) < 1e-9
+    assert all_assembly_modes((A, B), rho, method='total_degree').n_paths == 128
+
+
+def test_symmetric_planar_preset_has_28_and_a_perturbed_one_40():
+    """The Table 5.1 robot (planar, mirror-symmetric): 28 finite solutions, 12 paths at infinity,
+    its real modes those of the multistart search; breaking the symmetry by 1e-3 of the anchors
+    (still planar) gives 40, the 12 new ones far away (they come in from infinity)."""
+    g = load_preset('inria_left_hand').geometry
+    p = g.home_position + np.array([0.003, -0.002, 0.004])
+    R = euler_zxz_to_matrix(0.2, 0.1, -0.15)
+    rho = leg_lengths(g, p, R)
+    r = all_assembly_modes(g, rho)
+    assert (r.n_finite, r.n_at_infinity, r.n_failed) == (28, 12, 0) and r.certified
+    multistart = assembly_modes(g, rho, n_orientations=600)
+    assert len(multistart) <= r.n_real
+    for m in multistart:
+        assert min(np.max(np.abs(m.position - o.position)) for o in r.modes) < 1e-9
+    rng = np.random.default_rng(0)
+    A = g.base_points + rng.normal(scale=1e-4, size=(6, 3)) * [1, 1, 0]
+    B = g.platform_points + rng.normal(scale=1e-4, size=(6, 3)) * [1, 1, 0]
+    rho = np.linalg.norm(g.home_position + B - A, axis=1)
+    perturbed = all_assembly_modes((A, B), rho)
+    assert perturbed.n_finite == 40 and perturbed.complete
+    size = np.sort(np.max(np.abs(perturbed.solutions[:, 4:]), axis=1))
+    assert size[-12:].min() > 10 * size[:28].max()
+
+
+def test_lengths_no_pose_has_complex_solutions_only():
+    g = load_preset('inria_left_hand').geometry
+    r = all_assembly_modes(g, np.array([0.05, 0.05, 0.05, 0.05, 0.05, 0.3]))
+    assert r.n_real == 0 and r.modes == () and r.n_finite > 0 and r.certified
+
+
+def test_all_assembly_modes_bad_input():
+    with pytest.raises(ValueError, match='leg_lengths'):
+        all_assembly_modes((TSSM_A, TSSM_B), np.ones(5))
+    with pytest.raises(ValueError, match='leg_lengths'):
+        all_assembly_modes((TSSM_A, TSSM_B), [0.2, 0.2, 0.2, np.nan, 0.2, 0.2])
+    with pytest.raises(ValueError, match='method'):
+        all_assembly_modes((TSSM_A, TSSM_B), np.full(6, 0.2), method='interval')
+    with pytest.raises(ValueError, match='max_runs'):
+        all_assembly_modes((TSSM_A, TSSM_B), np.full(6, 0.2), max_runs=0)
