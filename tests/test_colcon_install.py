@@ -33,6 +33,7 @@ NODES = [
     ('controller', 'hexapod_control'),
 ]
 CLIS = [
+    ('assembly_modes', 'hexapod_kinematics'),
     ('replay', 'hexapod_sim'),
     ('report', 'hexapod_sim'),
     ('recover', 'hexapod_sim'),

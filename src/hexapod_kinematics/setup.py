@@ -47,6 +47,7 @@ setup(
             'ik = hexapod_kinematics.nodes.ik:main',
             'dk_observer = hexapod_kinematics.nodes.dk_observer:main',
             'guard = hexapod_kinematics.nodes.guard:main',
+            'assembly_modes = hexapod_kinematics.assembly_modes_cli:main',
         ],
     },
 )

@@ -33,6 +33,9 @@ N_LEGS = 6
 LEG_NAMES = tuple(f'leg_{i}' for i in range(1, N_LEGS + 1))
 """Joint names of the legs on every topic (``legs/joint_states`` and friends)."""
 
+DEFAULT_PRESET = 'inria_left_hand'
+"""The robot every node and tool uses unless told otherwise (``robot.preset``)."""
+
 MIN_ANCHOR_SEPARATION = 1e-4
 """Two anchor points closer than this (metres) coincide, unless the preset declares it."""
 

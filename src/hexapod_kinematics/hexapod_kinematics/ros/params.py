@@ -10,13 +10,13 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.node import Node
 
 from hexapod_kinematics.geometry import (
+    DEFAULT_PRESET,
     HexapodGeometry,
     RobotPreset,
     check_home_inside_limits,
     load_preset,
 )
 
-DEFAULT_PRESET = 'inria_left_hand'
 TIMING_MODES = ('lockstep', 'realtime')
 
 
