@@ -27,10 +27,19 @@ import scipy.optimize
 from numba import njit
 
 from hexapod_kinematics import dk_compiled as dkc
+from hexapod_kinematics import dk_reference as book
+from hexapod_kinematics.assembly_modes import all_assembly_modes
 from hexapod_kinematics.direct_kinematics import DirectKinematics
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_kinematics, leg_lengths_batch
-from hexapod_kinematics.rotations import exp_so3, hat, rot_x, rot_y, rot_z
+from hexapod_kinematics.rotations import (
+    exp_so3,
+    hat,
+    rot_x,
+    rot_y,
+    rot_z,
+    rotation_angle_between,
+)
 
 HERE = Path(__file__).resolve().parent
 BUILD = HERE / '.build'
@@ -596,15 +605,166 @@ def format_table(table: list[dict], preset_name: str, overhead_ns: float, freq: 
     return '\n'.join(lines)
 
 
+# ---- Merlet Table 4.8 as the book ran it -------------------------------------------------------
+BOOK_ROWS = (
+    ('kinematic_jacobian', '1 kinematic-J QN, J const at (0,0,40 cm)'),
+    ('euler_jacobian', '2 Euler-J QN, J const at (0,0,40 cm,0,12°,0)'),
+    ('three_points', '3 three-point QN (9 unknowns), J const'),
+)
+
+
+def _median_ns(f, repeats: int) -> float:
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter_ns()
+        f()
+        samples.append(time.perf_counter_ns() - t0)
+    return float(statistics.median(samples))
+
+
+def table_4_8(preset_name: str = 'inria_left_hand', repeats: int = 200) -> dict:
+    """Merlet §4.6.3 on the tests of Table 4.8 (``dk_reference``): per method and test the book's
+    time (Table 4.9, None = "−"), and ours: updates to 0.01 cm (None if not converged, with the
+    reason), time; our compiled DK from the same estimates; the homotopy (all solutions) in place
+    of the book's TSSM polynomial."""
+    g = load_preset(preset_name).geometry
+    cases = []
+    for exact, estimate in book.TABLE_4_8:
+        p, R = book.book_pose(exact)
+        cases.append((p, R, leg_lengths_batch(g, p[None], R[None])[0], book.book_vector(estimate)))
+    out = {'preset': preset_name, 'rows': []}
+    for key, label in BOOK_ROWS:
+        f = book.REFERENCE_METHODS[key]
+        its, us = [], []
+        for _p, _R, rho, start in cases:
+            r = f(g, rho, start)
+            its.append(r.iterations if r.converged else None)
+            us.append(_median_ns(lambda f=f, rho=rho, start=start: f(g, rho, start), 20) / 1e3)
+        out['rows'].append(
+            {'key': key, 'label': label, 'book_us': book.TABLE_4_9[key], 'iterations': its,
+             'us': us, 'note': 'numpy, as the book ran it (updates to 0.01 cm)'}
+        )  # fmt: skip
+    # Ours: the compiled kernel from the book's estimates (cold: the estimate is the warm start).
+    for method, tol, label in (
+        ('quasi_newton', book.TOLERANCE, 'ours compiled quasi-Newton, tol 0.01 cm'),
+        ('newton', book.TOLERANCE, 'ours compiled Newton, tol 0.01 cm'),
+        ('quasi_newton', 1e-12, 'ours compiled quasi-Newton, tol 1e-12 m'),
+    ):
+        dk = DirectKinematics(g, method=method, tolerance=tol, check_limits=False, certify=False)
+        its, us = [], []
+        for p, _R, rho, start in cases:
+            p0, R0 = start[:3], book.euler_zxz_to_matrix(*start[3:])
+            samples = []
+            for _ in range(repeats):
+                dk.reset(p0, R0)
+                t0 = time.perf_counter_ns()
+                code = dk.solve_into(rho)
+                samples.append(time.perf_counter_ns() - t0)
+            ok = code == 0 and np.max(np.abs(dk.out_position - p)) < 5e-4
+            its.append(dk.out_iterations if ok else None)
+            us.append(statistics.median(samples) / 1e3)
+        out['rows'].append(
+            {'key': method, 'label': label, 'book_us': None, 'iterations': its, 'us': us,
+             'note': 'solve_into() from Python, reset to the estimate before each'}
+        )  # fmt: skip
+    # The book's method 4 is the TSSM polynomial (platform simplified): ours solves the whole 6-6.
+    counts, ms, found = [], [], []
+    for p, R, rho, start in cases:
+        r = all_assembly_modes(g, rho)
+        ms.append(r.seconds * 1e3)
+        counts.append(r.n_finite)
+        p0, R0 = start[:3], book.euler_zxz_to_matrix(*start[3:])
+        near = min(
+            r.modes,
+            key=lambda m, p0=p0, R0=R0: (
+                np.max(np.abs(m.position - p0)) + 0.1 * rotation_angle_between(m.rotation, R0)
+            ),
+        )
+        found.append(
+            bool(np.max(np.abs(near.position - p)) < 1e-9)
+            and rotation_angle_between(near.rotation, R) < 1e-9
+        )
+    out['homotopy'] = {'ms': ms, 'finite': counts, 'nearest_is_exact': found}
+    return out
+
+
+def format_table_4_8(t: dict) -> str:
+    def cell(x, fmt):
+        return f'{"-":>9s}' if x is None else f'{x:9{fmt}}'
+
+    head = f'{"method (Merlet §4.6.3)":52s}' + ''.join(f'{"test " + str(k):>9s}' for k in range(6))
+    lines = [
+        'Merlet Table 4.8 as the book ran it (tests of L2763-L2777, threshold 0.01 cm on the '
+        'legs; an iteration is one update X <- X + A (rho - G(X)))',
+        head,
+        '-' * len(head),
+    ]
+    book_rows = {r['key']: r for r in t['rows']}
+    for key, _label in BOOK_ROWS:
+        r = book_rows[key]
+        lines.append(
+            f'{r["label"] + ": book µs":52s}' + ''.join(cell(x, '.2f') for x in r['book_us'])
+        )
+        lines.append(
+            f'{"    as the book ran it: updates":52s}'
+            + ''.join(cell(x, 'd') for x in r['iterations'])
+        )
+        lines.append(
+            f'{"    its time here, µs (numpy)":52s}' + ''.join(cell(x, '.0f') for x in r['us'])
+        )
+    lines.append(
+        f'{"4 TSSM polynomial (simplified platform): book µs":52s}'
+        + cell(39.9, '.1f')
+        + '  (every test)'
+    )
+    h = t['homotopy']
+    lines.append(
+        f'{"    ours: all solutions of the 6-6 (homotopy), ms":52s}'
+        + ''.join(cell(x, '.1f') for x in h['ms'])
+    )
+    lines.append(
+        f'{"    finite solutions / nearest real one exact":52s}'
+        + ''.join(
+            f'{str(n) + ("/yes" if ok else "/NO"):>9s}'
+            for n, ok in zip(h['finite'], h['nearest_is_exact'], strict=True)
+        )
+    )
+    lines.append(
+        f'{"5 interval analysis (3 points): book µs":52s}'
+        + ''.join(cell(x, '.0f') for x in book.TABLE_4_9['interval'])
+    )
+    lines.append(f'{"    not reproduced":52s}')
+    for r in t['rows'][len(BOOK_ROWS) :]:
+        lines.append(
+            f'{r["label"] + ": updates":52s}' + ''.join(cell(x, 'd') for x in r['iterations'])
+        )
+        lines.append(f'{"    µs per solve":52s}' + ''.join(cell(x, '.2f') for x in r['us']))
+    lines += [
+        '',
+        f'Robot: {t["preset"]} (Table 5.1, "close to the INRIA left hand"; the book does not give '
+        'the geometry of its §4.6.3 robot). Book times: Dell D400, 1.2 GHz (Table 4.9, '
+        '"-" = no convergence); "-" here: not converged in 50 updates or diverged.',
+        'The book reports no iteration counts. Methods 1-3 as stated in §4.6.3 '
+        '(hexapod_kinematics.dk_reference); method 4 replaced by the complete 6-6 solver.',
+    ]
+    return '\n'.join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--preset', default='inria_left_hand')
     parser.add_argument('--ticks', type=int, default=3000)
+    parser.add_argument(
+        '--table-4-8-only', action='store_true', help='only the Merlet Table 4.8 reproduction'
+    )
     args = parser.parse_args(argv)
-    overhead = timer_overhead_ns()
-    table = rows(args.preset, n_stream=args.ticks)
-    _, _, _, freq = pose_stream(load_preset(args.preset), 10)
-    print(format_table(table, args.preset, overhead, freq))
+    if not args.table_4_8_only:
+        overhead = timer_overhead_ns()
+        table = rows(args.preset, n_stream=args.ticks)
+        _, _, _, freq = pose_stream(load_preset(args.preset), 10)
+        print(format_table(table, args.preset, overhead, freq))
+        print()
+    print(format_table_4_8(table_4_8()))
     return 0
 
 
