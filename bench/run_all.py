@@ -23,6 +23,7 @@ HERE = Path(__file__).resolve().parent
 # name, script, takes --quick, what it measures
 BENCHES = (
     ('dk', 'bench_dk.py', False, 'direct kinematics per warm-started solve, against baselines'),
+    ('modes', 'bench_assembly_modes.py', True, 'every assembly mode: homotopy vs multistart'),
     ('guard', 'bench_guard.py', True, 'guard check per reference; whole-path validation'),
     ('trajectory', 'bench_trajectory.py', False, 'trajectory planning and sampling'),
     ('plant', 'bench_plant.py', True, 'plant step, dynamics calls, in-process real-time factor'),
