@@ -70,7 +70,7 @@ import numpy as np
 
 from hexapod_kinematics import homotopy_compiled as _hc
 from hexapod_kinematics.geometry import N_LEGS, HexapodGeometry
-from hexapod_kinematics.rotations import quaternion_to_matrix
+from hexapod_kinematics.rotations import log_so3, quaternion_to_matrix
 
 
 @dataclasses.dataclass(frozen=True)
@@ -600,3 +600,26 @@ def _refine_poses(A, B, rho_m, P, Rs, iterations: int = 6):
         if not better.any():
             break
     return P, Rs, res, J
+
+
+def nearest_other_mode(
+    geometry_or_points, position, rotation, *, seed: int = 0
+) -> tuple[float, AssemblyMode | None]:
+    """Distance from the pose (position (3,), rotation (3, 3)) to the nearest *other* real
+    assembly mode with the same leg lengths, and that mode (None, distance inf, if there is none).
+
+    Distance in the chart of ``certification``: max(‖Δp‖∞, ‖log(R_other Rᵀ)‖∞), units of the
+    geometry and rad, so a Kantorovich radius (``certification.separation_bound_batch``) is a
+    lower bound of it. One complete solve (``all_assembly_modes``)."""
+    A, B = _points(geometry_or_points)
+    p = np.asarray(position, dtype=float)
+    R = np.asarray(rotation, dtype=float)
+    rho = np.linalg.norm(p + B @ R.T - A, axis=1)
+    scale = float(np.mean(rho))
+    best, best_mode = math.inf, None
+    for m in all_assembly_modes((A, B), rho, seed=seed).modes:
+        w = log_so3(m.rotation @ R.T)
+        d = max(float(np.max(np.abs(m.position - p))), float(np.max(np.abs(w))))
+        if d > 1e-7 * max(scale, 1.0) and d < best:  # not the pose itself
+            best, best_mode = d, m
+    return best, best_mode

@@ -58,6 +58,7 @@ the rounding errors involved.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 
@@ -95,6 +96,23 @@ def kantorovich_radius(A0: float, B0: float, C: float, n: int) -> float:
     return min(B0, 1.0 / (2.0 * n * A0 * C))
 
 
+def second_derivative_bound_batch(
+    rho: np.ndarray, platform_radii: np.ndarray, H: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``second_derivative_bound`` for N poses at once: rho (N, 6) m, platform_radii (6,) m, H (N,)
+    ball radii; returns C (N,) (``inf`` where ρ_min ≤ 0) and the smallest leg length on each
+    ball (N,). The formula (module docstring) lives here; the scalar form calls it."""
+    s = SQRT3 * np.asarray(H, dtype=float)
+    g = platform_radii[None, :] * np.exp(s)[:, None]
+    rho_min = rho - s[:, None] * (1.0 + platform_radii[None, :])
+    with np.errstate(divide='ignore', invalid='ignore'):
+        rows_q = (ROW_SUM_P + 3.0 * g) / rho_min
+        rows_w = 3.0 * g / rho_min + 3.0 * g + 3.0 * g * g / rho_min
+    C = np.maximum(rows_q.max(axis=1), rows_w.max(axis=1))
+    smallest = rho_min.min(axis=1)
+    return np.where(smallest > 0.0, C, math.inf), smallest
+
+
 def second_derivative_bound(
     rho: np.ndarray, platform_radii: np.ndarray, H: float
 ) -> tuple[float, float]:
@@ -104,14 +122,42 @@ def second_derivative_bound(
     (∞-norm, m and rad). Returns (C, ρ_min); C is ``inf`` when ρ_min ≤ 0. Derivation: module
     docstring.
     """
-    s = SQRT3 * H
-    g = platform_radii * math.exp(s)
-    rho_min = rho - s * (1.0 + platform_radii)
-    if np.any(rho_min <= 0.0):
-        return math.inf, float(np.min(rho_min))
-    rows_q = (ROW_SUM_P + 3.0 * g) / rho_min
-    rows_w = 3.0 * g / rho_min + 3.0 * g + 3.0 * g * g / rho_min
-    return float(max(np.max(rows_q), np.max(rows_w))), float(np.min(rho_min))
+    C, smallest = second_derivative_bound_batch(np.asarray(rho)[None, :], platform_radii, [H])
+    return float(C[0]), float(smallest[0])
+
+
+def separation_bound_batch(geometry: HexapodGeometry, P: np.ndarray, Rs: np.ndarray) -> np.ndarray:
+    """(N,) certified lower bound on the distance from each pose (P (N, 3) m, Rs (N, 3, 3)) to
+    any *other* real assembly mode with the same leg lengths: the Kantorovich radius of the pose
+    as a solution of its own direct kinematics (``certify_solution`` with f(X0) = 0, so B0 = 0
+    and the radius is 1 / (2 n A0 C(H)) on the ball H = 1 / (2 n A0 C(0))). Distance in the chart
+    of the module docstring, max(‖Δp‖∞ m, ‖log(R_other R0ᵀ)‖∞ rad). 0 where J⁻¹ is singular
+    (two modes may meet there). Vectorised: a few µs per pose."""
+    P = np.asarray(P, dtype=float)
+    Rs = np.asarray(Rs, dtype=float)
+    arms = np.einsum('nij,kj->nki', Rs, geometry.platform_points)
+    legs = P[:, None, :] + arms - geometry.base_points
+    rho = np.sqrt(np.einsum('nki,nki->nk', legs, legs))
+    n = legs / rho[..., None]
+    J = np.concatenate([n, np.cross(arms, n)], axis=2)
+    try:
+        inv = np.linalg.inv(J)
+    except np.linalg.LinAlgError:
+        inv = np.full_like(J, np.nan)
+        for k in range(J.shape[0]):
+            with contextlib.suppress(np.linalg.LinAlgError):
+                inv[k] = np.linalg.inv(J[k])
+    A0 = np.abs(inv).sum(axis=2).max(axis=1)
+    radii = np.linalg.norm(geometry.platform_points, axis=1)
+    C0, _ = second_derivative_bound_batch(rho, radii, np.zeros(P.shape[0]))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        H = 1.0 / (2.0 * N_UNKNOWNS * A0 * C0)
+        C, _ = second_derivative_bound_batch(rho, radii, np.where(np.isfinite(H), H, 0.0))
+        radius = 1.0 / (2.0 * N_UNKNOWNS * A0 * C)
+    # LU-pivot test of certify_solution, in condition-number form: floating point cannot tell
+    # the modes apart there.
+    singular = ~np.isfinite(A0) | (A0 * np.abs(J).sum(axis=2).max(axis=1) > 1e10)
+    return np.where(singular | ~np.isfinite(radius), 0.0, radius)
 
 
 @dataclasses.dataclass(frozen=True)

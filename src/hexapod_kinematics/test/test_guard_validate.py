@@ -9,6 +9,7 @@ concatenated) since the real trajectory generator is written elsewhere.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -803,3 +804,53 @@ def test_wrong_frame_is_rejected(configs):
     assert res.layer == INPUT and "frame_id 'world'" in res.describe()
     ok = would_accept(cfg, (cfg.geometry.home_position, [0, 0, 0, 1]), frame_id='hexapod_base')
     assert ok.accepted
+
+
+# ----------------------------------------------------------------------------- assembly modes
+
+
+def test_validation_reports_the_assembly_mode_separation_and_it_is_sound(configs):
+    """Every verdict carries the certified separation from the other assembly modes (reported,
+    never a reason to reject); with mode_distance the true distance by homotopy, which the
+    certified bound never exceeds."""
+    cfg = configs['left_hand']
+    h = cfg.geometry.home_position
+    path = GeneralPath(h, np.eye(3), [0.01, 0, 0], [0, 0, 0.5], 1.0, A=0.005)
+    res = validate_path(cfg, path, mode_distance=True)
+    assert res.accepted
+    m = res.assembly_mode
+    assert 0.0 < m.certified < 1e-2 and 0.0 <= m.time <= 1.0
+    np.testing.assert_allclose(np.linalg.norm(m.quaternion), 1.0)
+    times = [t for t, _ in m.nearest]
+    assert times[0] == 0.0 and times[-1] == 1.0
+    for _, d in m.nearest:
+        assert m.certified < d < 10.0
+    keys = dict(res.as_key_values())
+    assert keys['assembly_mode_separation'].startswith('sampled; certified >= ')
+    assert 'nearest other real mode (homotopy)' in keys['assembly_mode_separation']
+    assert 'assembly-mode separation >=' in res.describe()
+    # the default is the cheap bound only, and the same bound
+    fast = validate_path(cfg, path)
+    assert fast.assembly_mode.nearest == () and fast.assembly_mode.certified == m.certified
+
+
+def test_assembly_mode_margin_falls_toward_a_singular_pose(configs):
+    """The left hand is singular at a torsion of -90 deg (two modes meet there): the certified
+    separation falls as the pose turns toward it and is 0 at it; the pose is rejected by the
+    other layers, not by this margin."""
+    cfg = configs['left_hand']
+    h = cfg.geometry.home_position
+    bounds = []
+    for deg in (0.0, -45.0, -80.0, -89.0, -90.0):
+        R = exp_so3(np.array([0.0, 0.0, math.radians(deg)]))
+        res = validate_pose(cfg, h, R)
+        bounds.append(res.assembly_mode.certified)
+    assert all(a > b for a, b in itertools.pairwise(bounds))
+    assert bounds[-1] < 1e-6 * bounds[0]
+    assert validate_pose(cfg, h, np.eye(3)).accepted
+
+
+def test_rejected_input_has_no_assembly_mode_margin(configs):
+    res = validate_pose(configs['left_hand'], np.array([np.nan, 0, 0.5]), np.eye(3))
+    assert res.layer == INPUT and res.assembly_mode is None
+    assert 'assembly_mode_separation' not in dict(res.as_key_values())

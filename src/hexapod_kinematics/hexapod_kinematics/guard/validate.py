@@ -29,6 +29,11 @@ given that ``path.speed_bound`` is a true bound and ``path.sample`` returns the 
   within the declared bound, straight segments on their line (a straight segment whose samples
   leave the line is verified as a general segment instead, and a note says so).
 
+Reported, not checked: how close the path comes to a change of assembly mode
+(``AssemblyModeMargin``): the smallest, over the samples, of a certified lower bound on the
+distance to any other real solution of the direct kinematics (the Kantorovich radius of
+``certification``), and on request the true distance by homotopy at a few samples.
+
 Malformed input (NaN/Inf, non-unit quaternions, absurd or inconsistent times, a sample that raises)
 is rejected with layer ``input`` and a reason; no exception escapes ``validate_path``,
 ``validate_pose`` or ``would_accept``.
@@ -42,6 +47,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hexapod_kinematics.certification import separation_bound_batch
 from hexapod_kinematics.guard import kernel as kn
 from hexapod_kinematics.guard.config import (
     INPUT,
@@ -127,8 +133,44 @@ class LayerSummary:
 
 
 @dataclasses.dataclass(frozen=True)
+class AssemblyModeMargin:
+    """How close a path comes to a change of assembly mode: a reported margin, not a check.
+
+    certified : the smallest, over the validation samples, of a certified lower bound on the
+    distance from the pose to any *other* real solution of the direct kinematics with the same
+    leg lengths (``certification.separation_bound_batch``: the Kantorovich radius of the pose;
+    chart ∞-norm max(‖Δp‖∞ m, ‖Δθ‖∞ rad)); it goes to 0 where two modes meet (a singularity of
+    J⁻¹). Sound but conservative: near the left hand's home pose it is ~2e-4 for a true distance
+    of ~1. time, position (3,) m, quaternion (4,) (x, y, z, w): where that minimum is.
+    nearest : ((time s, distance), ...) the true distance to the nearest other real mode
+    (``assembly_modes.nearest_other_mode``, a complete homotopy solve, ~0.1 s each) at the start,
+    the end and the worst sample, when asked for (``mode_distance=True``); else empty.
+    """
+
+    certified: float
+    time: float
+    position: np.ndarray
+    quaternion: np.ndarray
+    nearest: tuple[tuple[float, float], ...] = ()
+
+    def describe(self) -> str:
+        text = (
+            f'sampled; certified >= {self.certified:.3g} (m, rad; Kantorovich radius, '
+            f'inf-norm of (dp, dtheta)) at t={self.time:.4f} s'
+        )
+        if self.nearest:
+            text += '; nearest other real mode (homotopy): ' + ', '.join(
+                f'{d:.4g} at t={t:.4f} s' for t, d in self.nearest
+            )
+        return text
+
+
+@dataclasses.dataclass(frozen=True)
 class ValidationResult:
-    """Verdict of ``validate_path`` / ``validate_pose`` / ``would_accept``."""
+    """Verdict of ``validate_path`` / ``validate_pose`` / ``would_accept``.
+
+    assembly_mode : how close the path comes to another assembly mode (``AssemblyModeMargin``);
+    None for malformed input."""
 
     accepted: bool
     violation: Violation | None
@@ -136,6 +178,7 @@ class ValidationResult:
     duration: float
     n_samples: int
     notes: tuple[str, ...] = ()
+    assembly_mode: AssemblyModeMargin | None = None
 
     @property
     def layer(self) -> str | None:
@@ -160,7 +203,10 @@ class ValidationResult:
             for s in self.layers
             if math.isfinite(s.min_margin)
         ]
-        return f'accepted ({self.n_samples} samples); min margins: ' + ', '.join(parts)
+        text = f'accepted ({self.n_samples} samples); min margins: ' + ', '.join(parts)
+        if self.assembly_mode is not None:
+            text += f'; assembly-mode separation >= {self.assembly_mode.certified:.3g} (certified)'
+        return text
 
     def as_key_values(self) -> list[tuple[str, str]]:
         """(key, value) strings for a diagnostic_msgs/DiagnosticStatus."""
@@ -185,6 +231,8 @@ class ValidationResult:
                     f'({s.label}, t={s.time:.4f} s){lb}',
                 )
             )
+        if self.assembly_mode is not None:
+            out.append(('assembly_mode_separation', self.assembly_mode.describe()))
         out.extend((f'note_{i}', n) for i, n in enumerate(self.notes))
         return out
 
@@ -411,6 +459,30 @@ def _time_of_lambda(path, seg: _Segment, lam: float) -> float:
     return hi
 
 
+def assembly_mode_margin(
+    config: GuardConfig, T: np.ndarray, P: np.ndarray, Rs: np.ndarray, mode_distance: bool
+) -> AssemblyModeMargin:
+    """The ``AssemblyModeMargin`` of the samples (times T (N,), poses P (N, 3), Rs (N, 3, 3)).
+
+    Why this proxy: a complete solve per sample (~0.1 s) is too slow for validation, and the
+    Kantorovich radius is cheap (vectorised, ~7 µs a sample) and sound: no other real mode lies
+    within it (``certification``). ``mode_distance``: also the true distance by homotopy at the
+    start, the end and the worst sample."""
+    bound = separation_bound_batch(config.geometry, P, Rs)
+    j = int(np.argmin(bound))
+    nearest: tuple[tuple[float, float], ...] = ()
+    if mode_distance:
+        from hexapod_kinematics.assembly_modes import nearest_other_mode
+
+        nearest = tuple(
+            (float(T[k]), nearest_other_mode(config.geometry, P[k], Rs[k])[0])
+            for k in sorted({0, j, T.size - 1})
+        )
+    return AssemblyModeMargin(
+        float(bound[j]), float(T[j]), P[j].copy(), matrix_to_quaternion(Rs[j]), nearest
+    )
+
+
 def validate_path(
     config: GuardConfig,
     path,
@@ -418,6 +490,7 @@ def validate_path(
     start_pose=None,
     check_rates: bool = True,
     evaluator: Evaluator | None = None,
+    mode_distance: bool = False,
 ) -> ValidationResult:
     """Verify the whole ``path`` (a ``hexapod_kinematics.path.Path``) against every enabled layer.
 
@@ -425,20 +498,24 @@ def validate_path(
     start there (within ``jump_position_tolerance``/``jump_angle_tolerance``).
     ``check_rates=False``: skip the velocity/acceleration/force-along-the-reference checks (a
     geometric path without a time law). The guarantees are listed in the module docstring.
-    Never raises on bad input.
+    The result also reports how close the path comes to another assembly mode
+    (``ValidationResult.assembly_mode``; ``mode_distance=True`` adds the true distance at the
+    start, the end and the worst sample, ~0.1 s each). Never raises on bad input.
     """
     ev = evaluator if evaluator is not None else Evaluator(config)
     duration = 0.0
     try:
         duration = _finite_float(path.duration, 'path.duration')
-        return _validate(config, path, duration, start_pose, check_rates, ev)
+        return _validate(config, path, duration, start_pose, check_rates, ev, mode_distance)
     except _RejectError as rej:
         return _input_result(rej.reason, rej.time, duration)
     except Exception as exc:  # nothing escapes: a malformed path is an input rejection
         return _input_result(f'path is malformed: {type(exc).__name__}: {exc}', 0.0, duration)
 
 
-def _validate(config, path, duration, start_pose, check_rates, ev) -> ValidationResult:
+def _validate(
+    config, path, duration, start_pose, check_rates, ev, mode_distance=False
+) -> ValidationResult:
     if duration < 0.0:
         raise _RejectError(f'path.duration is negative: {duration} s')
     if duration > config.max_duration:
@@ -677,6 +754,11 @@ def _validate(config, path, duration, start_pose, check_rates, ev) -> Validation
                 lower_label,
             )
         )
+    try:  # a reported margin: it never decides, and its failure never rejects the path
+        margin = assembly_mode_margin(config, T, P, Rs, mode_distance)
+    except Exception as exc:  # pragma: no cover - defensive
+        margin = None
+        notes.append(f'assembly-mode margin not computed: {type(exc).__name__}: {exc}')
     return ValidationResult(
         accepted=violation is None,
         violation=violation,
@@ -684,6 +766,7 @@ def _validate(config, path, duration, start_pose, check_rates, ev) -> Validation
         duration=duration,
         n_samples=int(N),
         notes=tuple(notes),
+        assembly_mode=margin,
     )
 
 
@@ -800,7 +883,10 @@ def validate_pose(
                     f'{w.check} {w.label}',
                 )
             )
-    return ValidationResult(violation is None, violation, tuple(summaries), 0.0, 1)
+    margin = assembly_mode_margin(config, np.zeros(1), p[None], R[None], False)
+    return ValidationResult(
+        violation is None, violation, tuple(summaries), 0.0, 1, assembly_mode=margin
+    )
 
 
 def would_accept(
@@ -810,6 +896,7 @@ def would_accept(
     current_pose=None,
     frame_id: str | None = None,
     evaluator: Evaluator | None = None,
+    mode_distance: bool = False,
 ) -> ValidationResult:
     """Would this move be accepted? Answered without side effects (PI's ``VMO?``, peers.md §2.1).
 
@@ -827,7 +914,13 @@ def would_accept(
                 f'frame_id {frame_id!r} is not the base frame {config.base_frame_id!r}'
             )
         if hasattr(request, 'sample') and hasattr(request, 'segments'):
-            return validate_path(config, request, start_pose=current_pose, evaluator=evaluator)
+            return validate_path(
+                config,
+                request,
+                start_pose=current_pose,
+                evaluator=evaluator,
+                mode_distance=mode_distance,
+            )
         if isinstance(request, PathSample):
             target = (request.position, request.rotation)
         else:
@@ -854,12 +947,19 @@ def would_accept(
         start = validate_pose(config, p0, R0, evaluator=ev)
         if not start.accepted and start.layer == INPUT:
             return start
-        return validate_path(config, GeodesicPath(p0, R0, p1, R1), check_rates=False, evaluator=ev)
+        return validate_path(
+            config,
+            GeodesicPath(p0, R0, p1, R1),
+            check_rates=False,
+            evaluator=ev,
+            mode_distance=mode_distance,
+        )
     except Exception as exc:  # nothing escapes the validate API
         return _input_result(f'{type(exc).__name__}: {exc}')
 
 
 __all__ = [
+    'AssemblyModeMargin',
     'GeodesicPath',
     'LayerSummary',
     'ValidationResult',
