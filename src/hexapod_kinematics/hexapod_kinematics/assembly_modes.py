@@ -44,18 +44,20 @@ at infinity; anything else singular; a path stopped above t = 1e-4 failed. Every
 is refined by Newton on the original real-coefficient system, certified by Kantorovich's
 theorem (exact Lipschitz constant: the Jacobian of quadrics is linear; the certified balls must
 be disjoint), then the real ones (|Im| ≤ 1e-8 at x·x = 1) are refined again by Newton on the
-pose (Merlet's J⁻¹): max leg-length error ~1e-13 m or better. A run with a failed path or two
-paths on one solution, or one that finds fewer than 40, is repeated with a new γ and the
-solutions merged, until 40 or until a clean run adds nothing: never a silent shortfall.
+pose (Merlet's J⁻¹): every leg-length residual below 1e-11 m on robots of 0.1-0.5 m. A run
+with a failed path or two paths on one solution, or one that finds fewer than 40, is repeated
+with a new γ and the solutions merged, until 40 or until a clean run adds nothing: never a
+silent shortfall.
 
-Measured here (shared 2-core VM): 150 seeded random non-planar 6-6 robots and 40 planar ones,
-each at a random pose: 40 certified solutions every time in one run, the true pose among the
-real ones, 30-60 ms per solve (1800-2600 predictor-corrector steps); the total-degree homotopy
-(128 paths) gives the same 40 in about 3x the time. The TSSM of Table 4.3 (seed L2263):
-16 finite solutions, all real, the Table 4.4 modes, the 24 other paths end at x·x = 0, two runs
-agree. The two symmetric planar presets (inria_left_hand, pi_h811): 28 finite and 12 at
-infinity (a perturbation of 1e-3 of their anchors brings those 12 back from ~10⁴ leg lengths
-away: a special geometry, not a lost path).
+Measured here (shared 2-core VM): the tests' 20 and the bench's 24 seeded random non-planar 6-6
+robots, and a one-off run over 150 more and 40 planar ones (metres and unit-scale), each at a
+random pose: 40 certified solutions every time, in one run, the true pose among the real ones,
+largest residual 3.5e-12 m, 30-60 ms per solve (43 ms median, 1800-2600 predictor-corrector
+steps); the total-degree homotopy (128 paths) gives the same 40 in about 3x the time. The TSSM
+of Table 4.3 (seed L2263): 16 finite solutions, all real, the Table 4.4 modes; its 24 other
+paths end at x·x = 0, and a second γ agrees (~110 ms in all). The two symmetric planar presets
+(inria_left_hand, pi_h811): 28 finite and 12 at infinity (a perturbation of 1e-3 of their
+anchors brings those 12 back from ~10⁴ leg lengths away: a special geometry, not a lost path).
 """
 
 from __future__ import annotations
