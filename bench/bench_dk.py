@@ -33,6 +33,7 @@ from hexapod_kinematics.direct_kinematics import DirectKinematics
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_kinematics, leg_lengths_batch
 from hexapod_kinematics.rotations import (
+    euler_zxz_to_matrix,
     exp_so3,
     hat,
     rot_x,
@@ -653,7 +654,7 @@ def table_4_8(preset_name: str = 'inria_left_hand', repeats: int = 200) -> dict:
         dk = DirectKinematics(g, method=method, tolerance=tol, check_limits=False, certify=False)
         its, us = [], []
         for p, _R, rho, start in cases:
-            p0, R0 = start[:3], book.euler_zxz_to_matrix(*start[3:])
+            p0, R0 = start[:3], euler_zxz_to_matrix(*start[3:])
             samples = []
             for _ in range(repeats):
                 dk.reset(p0, R0)
@@ -673,7 +674,7 @@ def table_4_8(preset_name: str = 'inria_left_hand', repeats: int = 200) -> dict:
         r = all_assembly_modes(g, rho)
         ms.append(r.seconds * 1e3)
         counts.append(r.n_finite)
-        p0, R0 = start[:3], book.euler_zxz_to_matrix(*start[3:])
+        p0, R0 = start[:3], euler_zxz_to_matrix(*start[3:])
         near = min(
             r.modes,
             key=lambda m, p0=p0, R0=R0: (
