@@ -220,10 +220,10 @@ PRIMITIVES = ('hexapod_kinematics', 'hexapod_kinematics/primitives.py')
 PRIMITIVE_NAME = re.compile(
     r'exp_so3|exp_left|(^|_)exp$|rodrigues|log_so3|log_of|(^|_)log$|cross|(^|_)lu(_|$)|solve6'
     r'|solve_transposed|(^|_)(back|forward)_subst|quaternion|jacobian_row|jinv_row'
-    r'|check_rotation|rotation_check|is_rotation'
+    r'|check_rotation|rotation_check|is_rotation|solve_complex'
 )
 """Names of the primitives' formulas (exp/log SO(3), cross, J⁻¹ row, 6x6 LU and solves,
-quaternion <-> matrix, rotation check): taken by ``hexapod_kinematics.primitives`` alone."""
+quaternion <-> matrix, rotation check, the complex n x n solve): taken by ``hexapod_kinematics.primitives`` alone."""
 
 
 def _is_njit(decorator: ast.expr) -> bool:

@@ -41,6 +41,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from hexapod_kinematics.primitives import cross, solve_complex
+
 N_VARS = 8
 N_LEGS = 6
 N_PARAMS = 7  # per leg: a (3), b (3), r = ρ² (1)
@@ -67,8 +69,6 @@ N_SETTINGS = 6
 MAX_CORRECTOR = 3
 CONTRACTION = 0.25
 GROW_AFTER = 4
-PIVOT_TOLERANCE = 1e-14
-"""Relative pivot below which the 8x8 complex solve is declared singular."""
 
 
 def default_settings() -> np.ndarray:
@@ -81,47 +81,6 @@ def default_settings() -> np.ndarray:
     s[S_TOL] = 1e-10
     s[S_MAX_STEPS] = 20000
     return s
-
-
-@njit(cache=True)
-def solve_complex(A, b, x, n, M):
-    """Solve A[:n, :n] x = b[:n] (complex; A, b not modified) by Gaussian elimination with
-    partial pivoting, M (n, n + 1) complex scratch. Returns 0, or 1 if a pivot is below
-    ``PIVOT_TOLERANCE`` times the largest entry (numerically singular)."""
-    scale = 0.0
-    for r in range(n):
-        for c in range(n):
-            M[r, c] = A[r, c]
-            scale = max(scale, abs(A[r, c]))
-        M[r, n] = b[r]
-    if not scale > 0.0:
-        return 1
-    for k in range(n):
-        piv = k
-        best = abs(M[k, k])
-        for r in range(k + 1, n):
-            if abs(M[r, k]) > best:
-                best = abs(M[r, k])
-                piv = r
-        if not best > PIVOT_TOLERANCE * scale:
-            return 1
-        if piv != k:
-            for c in range(k, n + 1):
-                tmp = M[k, c]
-                M[k, c] = M[piv, c]
-                M[piv, c] = tmp
-        inv = 1.0 / M[k, k]
-        for r in range(k + 1, n):
-            f = M[r, k] * inv
-            if f != 0.0:
-                for c in range(k, n + 1):
-                    M[r, c] -= f * M[k, c]
-    for k in range(n - 1, -1, -1):
-        s = M[k, n]
-        for c in range(k + 1, n):
-            s -= M[k, c] * x[c]
-        x[k] = s / M[k, k]
-    return 0
 
 
 @njit(cache=True)
@@ -140,28 +99,20 @@ def leg_equation(z, P, i, grad):
     xa = x1 * a0 + x2 * a1 + x3 * a2
     xb = x1 * b0 + x2 * b1 + x3 * b2
     # x⃗ × b and a·(x⃗ × b)
-    cb0 = x2 * b2 - x3 * b1
-    cb1 = x3 * b0 - x1 * b2
-    cb2 = x1 * b1 - x2 * b0
+    cb0, cb1, cb2 = cross(x1, x2, x3, b0, b1, b2)
     a_xb = a0 * cb0 + a1 * cb1 + a2 * cb2
     aRb = (x0 * x0 - xx) * ab + 2.0 * xa * xb + 2.0 * x0 * a_xb
     d0, d1, d2 = a0 - b0, a1 - b1, a2 - b2
     s0, s1, s2 = a0 + b0, a1 + b1, a2 + b2
-    xs0 = x2 * s2 - x3 * s1  # x⃗ × s
-    xs1 = x3 * s0 - x1 * s2
-    xs2 = x1 * s1 - x2 * s0
+    xs0, xs1, xs2 = cross(x1, x2, x3, s0, s1, s2)  # x⃗ × s
     xd = x1 * d0 + x2 * d1 + x3 * d2
     yd = y1 * d0 + y2 * d1 + y3 * d2
     yy = y0 * y0 + y1 * y1 + y2 * y2 + y3 * y3
     bil = y0 * xd - x0 * yd + y1 * xs0 + y2 * xs1 + y3 * xs2
     F = c * N - 2.0 * aRb + 4.0 * yy + 4.0 * bil
     # b × a (for ∂ aRb / ∂x⃗) and s × y⃗ (for ∂ bil / ∂x⃗)
-    ba0 = b1 * a2 - b2 * a1
-    ba1 = b2 * a0 - b0 * a2
-    ba2 = b0 * a1 - b1 * a0
-    sy0 = s1 * y3 - s2 * y2
-    sy1 = s2 * y1 - s0 * y3
-    sy2 = s0 * y2 - s1 * y1
+    ba0, ba1, ba2 = cross(b0, b1, b2, a0, a1, a2)
+    sy0, sy1, sy2 = cross(s0, s1, s2, y1, y2, y3)
     grad[0] = 2.0 * c * x0 - 2.0 * (2.0 * x0 * ab + 2.0 * a_xb) - 4.0 * yd
     grad[1] = (
         2.0 * c * x1
@@ -198,16 +149,15 @@ def leg_equation_dp(z, P, dP, i):
     xa = x1 * a0 + x2 * a1 + x3 * a2
     xb = x1 * b0 + x2 * b1 + x3 * b2
     # R̃ b = q b + 2 (x⃗·b) x⃗ + 2 x0 x⃗ × b ;  R̃ᵀ a = q a + 2 (x⃗·a) x⃗ + 2 x0 a × x⃗
-    Rb0 = q * b0 + 2.0 * xb * x1 + 2.0 * x0 * (x2 * b2 - x3 * b1)
-    Rb1 = q * b1 + 2.0 * xb * x2 + 2.0 * x0 * (x3 * b0 - x1 * b2)
-    Rb2 = q * b2 + 2.0 * xb * x3 + 2.0 * x0 * (x1 * b1 - x2 * b0)
-    Ra0 = q * a0 + 2.0 * xa * x1 + 2.0 * x0 * (a1 * x3 - a2 * x2)
-    Ra1 = q * a1 + 2.0 * xa * x2 + 2.0 * x0 * (a2 * x1 - a0 * x3)
-    Ra2 = q * a2 + 2.0 * xa * x3 + 2.0 * x0 * (a0 * x2 - a1 * x1)
-    # y⃗ × x⃗
-    yx0 = y2 * x3 - y3 * x2
-    yx1 = y3 * x1 - y1 * x3
-    yx2 = y1 * x2 - y2 * x1
+    xb0, xb1, xb2 = cross(x1, x2, x3, b0, b1, b2)
+    ax0, ax1, ax2 = cross(a0, a1, a2, x1, x2, x3)
+    Rb0 = q * b0 + 2.0 * xb * x1 + 2.0 * x0 * xb0
+    Rb1 = q * b1 + 2.0 * xb * x2 + 2.0 * x0 * xb1
+    Rb2 = q * b2 + 2.0 * xb * x3 + 2.0 * x0 * xb2
+    Ra0 = q * a0 + 2.0 * xa * x1 + 2.0 * x0 * ax0
+    Ra1 = q * a1 + 2.0 * xa * x2 + 2.0 * x0 * ax1
+    Ra2 = q * a2 + 2.0 * xa * x3 + 2.0 * x0 * ax2
+    yx0, yx1, yx2 = cross(y1, y2, y3, x1, x2, x3)  # y⃗ × x⃗
     w0 = y0 * x1 - x0 * y1
     w1 = y0 * x2 - x0 * y2
     w2 = y0 * x3 - x0 * y3

@@ -16,6 +16,7 @@ own). The numpy versions stay as the tests' oracles (``test/test_primitives.py``
 ``lu_solve6``, ``lu_solve6_transposed``,    factor once, solve many (times the stored 1/U_kk),
 ``lu_inverse6``                             the factors' inverse (the DK's certification)
 ``solve6(A, b, x)``                         one-shot solve on the same factor, dividing by U_kk
+``solve_complex(A, b, x, n, M)``            n x n complex Gaussian elimination (the homotopy)
 ==========================================  ==============================================
 
 Conventions. Vectors go in as scalars and come back as tuples, so a call compiles to straight-line
@@ -50,6 +51,8 @@ ERR_SINGULAR = 8
 
 PIVOT_TOLERANCE = 1e-12
 """Relative pivot below which a 6x6 solve is declared singular."""
+COMPLEX_PIVOT_TOLERANCE = 1e-14
+"""Relative pivot below which ``solve_complex`` declares its n x n system singular."""
 ROTATION_TOLERANCE = 1e-6
 """max |RᵀR − I| that ``check_rotation`` accepts: the one tolerance of every kernel's input."""
 
@@ -427,4 +430,46 @@ def solve6(A, b, x):
         x[r] = b[r]
     _lu_forward6(M, 0, M, 36, x, 0)
     _lu_backward6(M, 0, M, 42, x, 0, True)
+    return OK
+
+
+@njit(cache=True, error_model='numpy')
+def solve_complex(A, b, x, n, M):
+    """Solve A[:n, :n] x = b[:n] (complex; A, b not modified) by Gaussian elimination with
+    partial pivoting, M (n, n + 1) complex scratch. Returns OK, or ERR_SINGULAR if a pivot is below
+    ``COMPLEX_PIVOT_TOLERANCE`` times the largest entry (numerically singular): the homotopy's
+    Newton steps (``homotopy_compiled``)."""
+    scale = 0.0
+    for r in range(n):
+        for c in range(n):
+            M[r, c] = A[r, c]
+            scale = max(scale, abs(A[r, c]))
+        M[r, n] = b[r]
+    if not scale > 0.0:
+        return ERR_SINGULAR
+    for k in range(n):
+        piv = k
+        best = abs(M[k, k])
+        for r in range(k + 1, n):
+            if abs(M[r, k]) > best:
+                best = abs(M[r, k])
+                piv = r
+        if not best > COMPLEX_PIVOT_TOLERANCE * scale:
+            return ERR_SINGULAR
+        if piv != k:
+            for c in range(k, n + 1):
+                tmp = M[k, c]
+                M[k, c] = M[piv, c]
+                M[piv, c] = tmp
+        inv = 1.0 / M[k, k]
+        for r in range(k + 1, n):
+            f = M[r, k] * inv
+            if f != 0.0:
+                for c in range(k, n + 1):
+                    M[r, c] -= f * M[k, c]
+    for k in range(n - 1, -1, -1):
+        s = M[k, n]
+        for c in range(k + 1, n):
+            s -= M[k, c] * x[c]
+        x[k] = s / M[k, k]
     return OK

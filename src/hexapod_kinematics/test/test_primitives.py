@@ -301,3 +301,19 @@ def test_quaternion_tolerance_is_on_the_norm():
         q = scale * np.array([0.5, -0.5, 0.5, 0.5])
         assert (rot.quaternion_problem(*q.tolist()) is None) is ok, scale
     assert_allclose(rot.check_quaternion([0.0, 0.0, 0.0, 1.0]), [0.0, 0.0, 0.0, 1.0])
+
+
+def test_solve_complex_equals_numpy_and_refuses_a_singular_system():
+    rng = np.random.default_rng(3)
+    for n in (1, 3, 8):
+        A = rng.normal(size=(n, n)) + 1j * rng.normal(size=(n, n))
+        b = rng.normal(size=n) + 1j * rng.normal(size=n)
+        A0, b0 = A.copy(), b.copy()
+        x = np.zeros(n, complex)
+        assert prim.solve_complex(A, b, x, n, np.empty((n, n + 1), complex)) == prim.OK
+        assert_allclose(x, np.linalg.solve(A, b), rtol=1e-10)
+        assert np.array_equal(A, A0) and np.array_equal(b, b0)  # inputs untouched
+    A = np.ones((3, 3), complex)
+    x = np.zeros(3, complex)
+    status = prim.solve_complex(A, np.ones(3, complex), x, 3, np.empty((3, 4), complex))
+    assert status == prim.ERR_SINGULAR
