@@ -223,7 +223,8 @@ PRIMITIVE_NAME = re.compile(
     r'|check_rotation|rotation_check|is_rotation|solve_complex'
 )
 """Names of the primitives' formulas (exp/log SO(3), cross, J⁻¹ row, 6x6 LU and solves,
-quaternion <-> matrix, rotation check, the complex n x n solve): taken by ``hexapod_kinematics.primitives`` alone."""
+quaternion <-> matrix, rotation check, the complex n x n solve): taken by
+``hexapod_kinematics.primitives`` alone."""
 
 
 def _is_njit(decorator: ast.expr) -> bool:
