@@ -10,11 +10,13 @@ returns. Its parts:
   ``wait_for_reference`` (lockstep) it waits for both references, so no result depends on which
   process ran first; otherwise (realtime) it takes the newest reference not after tick k. It only
   ever answers the newest complete estimate: a tick the loop fell behind on is not worth answering.
-- ``Watchdog``: after the first command, inputs older than their timeout are a reason to hold.
-  They are judged at the measurement before the newest one: after the host stalls, the newest
-  measurement can reach the controller before the estimate computed from it (every node wakes
-  up at once, callbacks in arrival order), and that is no reason to hold. A dead observer is
-  still caught one tick later.
+- ``Watchdog``: after the first command, an input is stale, a reason to hold, when it is older
+  than its timeout (sim time) **and** the controller has seen ``min_measurements`` measurements
+  since it last advanced. Age alone is not enough: when the host stalls, or an overloaded graph
+  in one process spends 10 ms on something else, sim time runs on for every node at once, and
+  the estimate is old only because nobody ran; a dead observer misses measurement after
+  measurement. Age is judged at the measurement before the newest one: after a stall the
+  newest measurement can reach the controller before the estimate computed from it.
 - ``ServoLoop``: the modes (``computed_torque``, ``pd``, ``hold``), the latched hold (legs held at
   their measured lengths, no direct kinematics needed) and its reset, around the control law
   (``computed_torque.ComputedTorqueController``).
@@ -118,17 +120,34 @@ class TickJoin:
 
 
 class Watchdog:
-    """Stale inputs: the estimate or the reference older than its timeout at a measurement."""
+    """Stale inputs: the estimate or the reference older than its timeout at a measurement, with
+    ``min_measurements`` measurements seen since it last advanced (module docstring)."""
 
-    def __init__(self, estimate_timeout_ns: int, reference_timeout_ns: int):
+    def __init__(
+        self, estimate_timeout_ns: int, reference_timeout_ns: int, min_measurements: int = 5
+    ):
         self.estimate_timeout_ns = int(estimate_timeout_ns)
         self.reference_timeout_ns = int(reference_timeout_ns)
+        self.min_measurements = int(min_measurements)
 
-    def stale(self, stamp: int, latest_estimate_ns: int, latest_reference_ns: int) -> str | None:
-        """Why the inputs are stale at the measurement stamped ``stamp``, or None if fresh."""
-        if stamp - latest_estimate_ns > self.estimate_timeout_ns:
+    def stale(
+        self,
+        stamp: int,
+        latest_estimate_ns: int,
+        latest_reference_ns: int,
+        since_estimate: int | None = None,
+        since_reference: int | None = None,
+    ) -> str | None:
+        """Why the inputs are stale at the measurement stamped ``stamp``, or None if fresh.
+        ``since_*``: measurements seen since that input last advanced (None: not counted)."""
+        n = self.min_measurements
+        if stamp - latest_estimate_ns > self.estimate_timeout_ns and (
+            since_estimate is None or since_estimate >= n
+        ):
             return f'estimate stale ({(stamp - latest_estimate_ns) * 1e-9:.3f} s)'
-        if stamp - latest_reference_ns > self.reference_timeout_ns:
+        if stamp - latest_reference_ns > self.reference_timeout_ns and (
+            since_reference is None or since_reference >= n
+        ):
             return f'reference stale ({(stamp - latest_reference_ns) * 1e-9:.3f} s)'
         return None
 
@@ -149,12 +168,15 @@ class ServoLoop:
         estimate_timeout_ns: int,
         reference_timeout_ns: int,
         mode: str = 'computed_torque',
+        min_measurements: int = 5,
     ):
         if mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
         self.law = law
         self.join = TickJoin(period_ns, wait_for_reference)
-        self.watchdog = Watchdog(estimate_timeout_ns, reference_timeout_ns)
+        self.watchdog = Watchdog(estimate_timeout_ns, reference_timeout_ns, min_measurements)
+        self.since_estimate = 0  # measurements seen since the estimate last advanced
+        self.since_reference = 0
         self.mode = mode
         self.hold_reason = ''
         self.started = False  # the first command has been sent
@@ -167,10 +189,15 @@ class ServoLoop:
         self.join.add_pose(stamp, p, R)
 
     def twist(self, stamp: int, twist: np.ndarray) -> Command | None:
+        before = self.join.latest_estimate_ns
         self.join.add_twist(stamp, twist)
+        if self.join.latest_estimate_ns > before:
+            self.since_estimate = 0
         return self._try_answer()
 
     def reference(self, stamp: int, reference: tuple) -> Command | None:
+        if stamp > self.join.latest_reference_ns:
+            self.since_reference = 0
         self.join.add_reference(stamp, reference)
         return self._try_answer()
 
@@ -178,11 +205,19 @@ class ServoLoop:
         """A measurement of the legs: the watchdog's clock, and the input of ``hold``."""
         previous = stamp if self.measured is None else min(self.measured[0], stamp)
         self.measured = (stamp, lengths, rates)
+        self.since_estimate += 1
+        self.since_reference += 1
         if stamp <= self.last_answered_ns or not (self.started or self.mode == 'hold'):
             return None
         if self.mode != 'hold':
             j = self.join
-            reason = self.watchdog.stale(previous, j.latest_estimate_ns, j.latest_reference_ns)
+            reason = self.watchdog.stale(
+                previous,
+                j.latest_estimate_ns,
+                j.latest_reference_ns,
+                self.since_estimate,
+                self.since_reference,
+            )
             if reason is not None:
                 self.enter_hold(reason)
         if self.mode == 'hold':

@@ -96,14 +96,16 @@ def test_the_watchdog_holds_on_a_stale_estimate_and_reset_needs_fresh_inputs():
     assert loop.measurement(3 * P, lengths, np.zeros(6)) is None  # fresh: nothing to do
     # tick 20 may come before its own estimate: judged at tick 3, the inputs are fresh
     assert loop.measurement(20 * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
-    out = loop.measurement(21 * P, lengths, np.zeros(6))  # tick 20 got no estimate: 18 ms
-    assert loop.mode == 'hold' and 'estimate stale (0.018 s)' in loop.hold_reason
-    assert out.hold and out.stamp == 21 * P and loop.law.held == 0.5
+    for k in (21, 22):  # old, but only 3 and 4 measurements without an estimate
+        assert loop.measurement(k * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+    out = loop.measurement(23 * P, lengths, np.zeros(6))  # the 5th: the observer is silent
+    assert loop.mode == 'hold' and 'estimate stale (0.020 s)' in loop.hold_reason
+    assert out.hold and out.stamp == 23 * P and loop.law.held == 0.5
     ok, why = loop.reset('computed_torque')
     assert not ok and 'still stale' in why and loop.mode == 'hold'
-    loop.reference(22 * P, _ref(22))
-    assert _estimate(loop, 22) is None  # held: estimates do not command
-    loop.measurement(22 * P, lengths, np.zeros(6))
+    loop.reference(24 * P, _ref(24))
+    assert _estimate(loop, 24) is None  # held: estimates do not command
+    loop.measurement(24 * P, lengths, np.zeros(6))
     ok, why = loop.reset('computed_torque')
     assert ok and why == 'resumed computed_torque' and loop.law.held is None
     assert ('reset_integral',) in loop.law.calls
@@ -122,6 +124,24 @@ def test_after_a_stall_the_newest_measurement_may_come_before_its_estimate_witho
     out = _estimate(loop, 42)
     assert out is not None and out.stamp == 42 * P and not out.hold
     assert loop.measurement(43 * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+
+
+def test_a_busy_graph_is_not_a_dead_observer():
+    """Sim time ran on 30 ms while the whole graph (one thread) was busy: the controller saw
+    one measurement in that time, as the observer did; no hold. A silent observer: hold."""
+    loop = _loop(wait=False, est=10 * P)
+    lengths = np.full(6, 0.5)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.measurement(k * P, lengths, np.zeros(6))
+        _estimate(loop, k)
+    for k in (33, 34):  # the graph ran again: old inputs, two measurements
+        assert loop.measurement(k * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+    loop.reference(34 * P, _ref(34))
+    assert _estimate(loop, 34) is not None
+    for k in range(35, 50):  # now the observer is silent while measurements keep coming
+        loop.measurement(k * P, lengths, np.zeros(6))
+    assert loop.mode == 'hold' and 'estimate stale' in loop.hold_reason
 
 
 def test_a_stale_reference_holds_too():

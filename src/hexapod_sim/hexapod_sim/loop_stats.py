@@ -58,14 +58,48 @@ class LoopStats:
     def __init__(self, period_ns: int, stall_threshold_ns: int = STALL_THRESHOLD_NS):
         self.period_ns = int(period_ns)
         self.stall_threshold_ns = int(stall_threshold_ns)
-        self.due: list[int] = []  # wall time tick k was due (or published, in lockstep)
-        self.published: list[int] = []  # 0 = skipped (never published)
-        self.answered: list[int] = []  # 0 = no answer
-        self.missed: list[bool] = []
+        # Per-tick records in numpy arrays grown by doubling (a window's summary then slices
+        # them instead of converting Python lists: ~1 ms for a 5,000-tick window at 5 kHz).
+        self.size = 0  # ticks recorded: [0, size)
+        self._due = np.zeros(0, dtype=np.int64)  # wall time tick k was due (lockstep: published)
+        self._published = np.zeros(0, dtype=np.int64)  # 0 = skipped (never published)
+        self._answered = np.zeros(0, dtype=np.int64)  # 0 = no answer
+        self._missed = np.zeros(0, dtype=bool)
+        self._grow(1024)
         self.stalls: list[tuple[int, int]] = []  # (start, end) wall ns
         self.decided = 0  # ticks [0, decided) have been closed
         self._loop_wall = 0
         self._loop_cpu = 0
+
+    def _grow(self, capacity: int) -> None:
+        for name in ('_due', '_published', '_answered', '_missed'):
+            old = getattr(self, name)
+            new = np.zeros(capacity, dtype=old.dtype)
+            new[: old.size] = old
+            setattr(self, name, new)
+
+    @property
+    def due(self) -> np.ndarray:
+        return self._due[: self.size]
+
+    @property
+    def published(self) -> np.ndarray:
+        return self._published[: self.size]
+
+    @property
+    def answered(self) -> np.ndarray:
+        return self._answered[: self.size]
+
+    @property
+    def missed(self) -> np.ndarray:
+        return self._missed[: self.size]
+
+    def answered_at(self, k: int) -> int:
+        """When tick k's command arrived (wall ns), 0 if it did not (or k is not recorded)."""
+        return int(self._answered[k]) if k < self.size else 0
+
+    def published_at(self, k: int) -> int:
+        return int(self._published[k]) if k < self.size else 0
 
     # --- recording ------------------------------------------------------------------------
 
@@ -84,27 +118,26 @@ class LoopStats:
 
     def tick(self, k: int, due_ns: int, published_ns: int) -> None:
         """Tick k was due at ``due_ns`` and published at ``published_ns`` (0: skipped)."""
-        while len(self.due) <= k:
-            self.due.append(0)
-            self.published.append(0)
-            self.answered.append(0)
-            self.missed.append(False)
-        self.due[k] = due_ns
-        self.published[k] = published_ns
+        if k >= self.size:
+            if k >= self._due.size:
+                self._grow(max(2 * self._due.size, k + 1))
+            self.size = k + 1
+        self._due[k] = due_ns
+        self._published[k] = published_ns
 
     def answer(self, k: int, wall_ns: int) -> bool:
         """The command for tick k arrived at ``wall_ns``; True if it is the first for k."""
-        if k < len(self.answered) and self.answered[k] == 0:
-            self.answered[k] = wall_ns
+        if k < self.size and self._answered[k] == 0:
+            self._answered[k] = wall_ns
             return True
         return False
 
     def close_tick(self, k: int, deadline_ns: int | None) -> bool:
         """Decide tick k: missed if unanswered, or answered after ``deadline_ns`` (None: any
         answer counts, lockstep). Returns True when missed."""
-        a = self.answered[k]
+        a = int(self._answered[k])
         missed = a == 0 or (deadline_ns is not None and a > deadline_ns)
-        self.missed[k] = missed
+        self._missed[k] = missed
         self.decided = max(self.decided, k + 1)
         return missed
 
@@ -114,10 +147,10 @@ class LoopStats:
         """Totals over closed ticks [first, last) (default: all that were closed)."""
         n = self.decided if last is None else min(last, self.decided)
         first = max(0, min(first, n))
-        pub = np.asarray(self.published[first:n], dtype=np.int64)
-        ans = np.asarray(self.answered[first:n], dtype=np.int64)
-        due = np.asarray(self.due[first:n], dtype=np.int64)
-        missed = np.asarray(self.missed[first:n], dtype=bool)
+        pub = self._published[first:n]
+        ans = self._answered[first:n]
+        due = self._due[first:n]
+        missed = self._missed[first:n]
         ok = (pub > 0) & (ans > 0)
         lat = (ans[ok] - pub[ok]) / 1e3
         in_stall = np.zeros(missed.shape, dtype=bool)

@@ -192,7 +192,7 @@ class TickScheduler:
             return self._realtime(now_ns, cpu_ns)
         if self.phase == DRAIN:
             k = self.k_pub
-            answered = k < len(self.stats.answered) and self.stats.answered[k]
+            answered = self.stats.answered_at(k)
             if answered or now_ns >= self._drain_until:
                 self.phase = DONE
                 return 0.0  # one last poll for what is still queued
@@ -246,7 +246,7 @@ class TickScheduler:
         k = self.k_pub
         if k != self._k_seen:  # once a tick, while the graph computes
             self._k_seen = k
-            self._timeout_at = self.stats.published[k] + self.config.lockstep_timeout_ns
+            self._timeout_at = self.stats.published_at(k) + self.config.lockstep_timeout_ns
             self._slack_work()
         elif now > self._timeout_at and self.k_ready <= k:
             self.stats.close_tick(k, None)
@@ -278,7 +278,7 @@ class TickScheduler:
         rem = due - now
         self._wake = 0
         if self.k_slack < k - 1 and rem > c.record_min_slack_ns:
-            answered = self.stats.answered[k - 1] if k - 1 < len(self.stats.answered) else 0
+            answered = self.stats.answered_at(k - 1)
             if answered or k - 1 - self.k_slack >= c.record_max_lag:
                 self._slack_work()  # after the answer (or forced: never lose any)
                 return NO_WAIT
@@ -300,7 +300,7 @@ class TickScheduler:
 
     def _close_realtime(self, k: int, deadline_ns: int) -> None:
         """Decide tick k at its deadline (tick k+1 due); integrate it if its command never came."""
-        if k < 0 or k >= len(self.stats.missed):
+        if k < 0 or k >= self.stats.size:
             return
         self.stats.close_tick(k, deadline_ns)
         if self.k_ready <= k:

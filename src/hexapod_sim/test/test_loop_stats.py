@@ -67,7 +67,7 @@ def test_window_summaries_add_up_to_the_run():
         assert sum(getattr(p, key) for p in parts) == getattr(whole, key)
     lat = [
         (a - p) / 1e3
-        for p, a in zip(stats.published, stats.answered, strict=True)
+        for p, a in zip(stats.published.tolist(), stats.answered.tolist(), strict=True)
         if p > 0 and a > 0
     ]
     assert whole.latency_p99_us == pytest.approx(np.percentile(lat, 99))

@@ -178,7 +178,7 @@ def test_realtime_oversleep_integrates_the_lost_ticks_without_publishing_them():
     s = stats.summary()
     assert s.skipped == 3 and s.misses == 3  # 2..4 never published; tick 1 was in time
     assert not stats.missed[1]
-    assert stats.due[2:5] == [t0 + k * P for k in (2, 3, 4)]  # on the grid
+    assert list(stats.due[2:5]) == [t0 + k * P for k in (2, 3, 4)]  # on the grid
 
 
 def test_realtime_clock_goes_out_after_the_answer_not_before_the_measurement():
