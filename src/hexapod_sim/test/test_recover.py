@@ -5,6 +5,7 @@ a clear error, a complete input a note. The plant killed for real: tests/test_pl
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ from hexapod_sim.mcap_log import LogReader, LogWriter, qos_profile
 from hexapod_sim.mcap_log.recover import default_output, main, recover
 
 NS = 1_000_000_000
+STOCK_READER_FAILURES = (McapError, UnicodeDecodeError, struct.error, ValueError, EOFError)
 T0 = 1_700_000_000 * NS
 TYPES = {
     '/clock': ('rosgraph_msgs/msg/Clock', Clock),
@@ -104,7 +106,10 @@ def test_recovered_log_holds_the_complete_chunks_for_every_reader(full_log, tmp_
     schemas, channels, messages, _, _ = _records(full_log)
     killed = tmp_path / 'killed.mcap'
     killed.write_bytes(full_log.read_bytes()[:cut])
-    with open(killed, 'rb') as f, pytest.raises(McapError):  # why recover: mcap refuses it
+    # why recover: mcap refuses it. How depends on the bytes the cut leaves where it looks for
+    # the footer (the writer's chunk layout varies between runs): a clean McapError, or a record
+    # parsed from garbage failing on its first field.
+    with open(killed, 'rb') as f, pytest.raises(STOCK_READER_FAILURES):
         list(make_reader(f).iter_messages())
 
     result = recover(killed)
