@@ -52,6 +52,8 @@
     controller.hold_bandwidth: 10.0   # Hz, the leg hold of the watchdog and of hold mode
     controller.estimate_timeout: 0.01 # s (sim); an older estimate -> hold
     controller.reference_timeout: 0.05 # s (sim); an older reference -> hold
+    controller.join_position_tolerance: 0.001   # m; a controller restarted on a running loop
+    controller.join_orientation_tolerance: 0.01 # rad  this far from the reference holds
     # controller.wait_for_reference: auto   # wait for the tick's reference in lockstep
     # model.payload_mass, model.payload_com: the controller's own payload estimate (kg, m)
 

@@ -30,8 +30,10 @@ class Graph:
         sets=(),
         mode='lockstep',
         name=None,
+        extra=(),
     ) -> Path:
-        """Start the graph; returns the MCAP path the plant records to."""
+        """Start the graph (``extra``: more bringup arguments); returns the MCAP path the plant
+        records to."""
         self.runs += 1
         name = name or f'run{self.runs}'
         log = self.tmp_path / f'{name}.mcap'
@@ -52,6 +54,7 @@ class Graph:
             argv += ['--without', ','.join(without)]
         for s in sets:
             argv += ['--set', s]
+        argv += list(extra)
         self.current = self.processes.start(name, argv)
         self.current_name = name
         return log

@@ -4,14 +4,18 @@ split in two (the machine side and the controller stack).
     bringup [--layout processes|composed|split] [--executor events|single] [--pin auto|none]
             [--params-file config/hexapod.yaml] [--namespace hexapod]
             [--nodes a,b,...] [--without guard] [--set node:param=value ...]
+            [--respawn [--respawn-delay 0.5] [--respawn-max 5]]
 
 ``processes`` (default) is what ``ros2 run`` / ``ros2 launch`` give: one process per node, one
-params file, SIGINT/SIGTERM forwarded, children reaped, a node that fails is reported and stops
-the graph. ``composed`` puts the same node classes in one process on one executor (like a ROS 2
-component container); the plant's loop drives it. ``split`` is how a real installation runs: the
-plant (the machine-side driver, with its recorder) in one process and the controller stack
-(trajectory, guard, ik, dk_observer, controller) composed in another, each pinned to a core of
-its own where the machine has two or more (``--pin``). Either way the graph ends when the plant
+params file, SIGINT/SIGTERM forwarded once, children reaped, every exit code reported. A node that
+dies is reported and, by default, stops the graph cleanly (exit 1); with ``--respawn`` it is
+started again and rejoins the running loop, the platform held meanwhile by the rest of the loop
+(``hexapod_control.supervision``; the plant, the clock, is never respawned). ``composed`` puts
+the same node classes in one process on one executor (like a ROS 2 component container); the
+plant's loop drives it. ``split`` is how a real installation runs: the plant (the machine-side
+driver, with its recorder) in one process and the controller stack (trajectory, guard, ik,
+dk_observer, controller) composed in another, each pinned to a core of its own where the
+machine has two or more (``--pin``). Either way the graph ends when the plant
 ends (its ``timing.duration``) or on SIGINT. ROS installs use ``ros2 launch hexapod_control
 hexapod.launch.py``, which reads the same node list (``hexapod_control.graph``).
 """
@@ -31,6 +35,7 @@ from pathlib import Path
 import yaml
 
 from hexapod_control.graph import DEFAULT_NAMESPACE, DEFAULT_PARAMS, GRAPH, NodeSpec, select
+from hexapod_control.supervision import END, RESPAWN, Supervisor
 from hexapod_kinematics.geometry import PresetError, find_config_file
 from hexapod_kinematics.ros.executor import EXECUTORS, run_graph
 from hexapod_kinematics.ros.params import ConfigError
@@ -90,6 +95,18 @@ def _parser() -> argparse.ArgumentParser:
         choices=('auto', 'none'),
         default='auto',
         help='split layout: pin the plant and the stack to a core each (auto: if >= 2 cores)',
+    )
+    p.add_argument(
+        '--respawn',
+        action='store_true',
+        help='restart a loop node that dies (processes/split layouts; never the plant, which is '
+        'the clock); it rejoins the running loop. Without it a dead node stops the graph',
+    )
+    p.add_argument(
+        '--respawn-delay', type=float, default=0.5, help='s before a respawn (default 0.5)'
+    )
+    p.add_argument(
+        '--respawn-max', type=int, default=5, help='respawns per node before the graph stops'
     )
     p.add_argument('--extra-params', action='append', default=[], help=argparse.SUPPRESS)
     return p
@@ -151,61 +168,103 @@ def _command(plan: ProcessPlan, specs, params: list[Path], namespace: str, execu
     return [*cmd, '--executor', executor, *_node_ros_args(spec, specs, params, namespace)]
 
 
-def run_processes(plans, specs, params: list[Path], namespace: str, executor: str) -> int:
+def run_processes(
+    plans, specs, params: list[Path], namespace: str, executor: str, supervisor=None
+) -> int:
     """One child process per plan; returns the graph's exit code (0 when the plant ended
-    normally)."""
+    normally or the graph was stopped by SIGINT/SIGTERM with every node exiting 0).
+
+    A child that dies while the graph runs is handled by ``supervisor``
+    (``hexapod_control.supervision``: stop the graph, or respawn it). Stopping sends SIGINT once
+    to every child still running (the plant first, so the machine side ends and finalises its
+    log), waits up to 10 s, then kills; the exit code of every child is reported.
+    """
+    clock = {p.name for p in plans if any(s.drives_time for s in p.specs)}
+    supervisor = supervisor or Supervisor(clock)
+    by_name = {p.name: p for p in plans}
     procs: dict[str, subprocess.Popen] = {}
+    signalled: set[str] = set()
+    final: dict[str, int] = {}
     stopping = False
 
     def forward(signum, _frame):
         nonlocal stopping
         stopping = True
-        for proc in procs.values():
-            if proc.poll() is None:
+        for name, proc in procs.items():
+            if proc.poll() is None and name not in signalled:
+                signalled.add(name)
                 proc.send_signal(signum)
+
+    def launch(plan: ProcessPlan) -> None:
+        cpus = plan.cpus
+        procs[plan.name] = subprocess.Popen(
+            _command(plan, specs, params, namespace, executor),
+            env=dict(os.environ),
+            preexec_fn=(lambda c=cpus: os.sched_setaffinity(0, c)) if cpus else None,
+        )
+        signalled.discard(plan.name)
 
     old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
     try:
         for plan in plans:
-            cpus = plan.cpus
-            procs[plan.name] = subprocess.Popen(
-                _command(plan, specs, params, namespace, executor),
-                env=dict(os.environ),
-                preexec_fn=(lambda c=cpus: os.sched_setaffinity(0, c)) if cpus else None,
-            )
-            if cpus:
-                print(f'[bringup] {plan.name} pinned to cpu {sorted(cpus)}', flush=True)
-        while True:
-            finished = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
-            failed = {n: rc for n, rc in finished.items() if rc not in (0, -signal.SIGINT)}
-            if failed and not stopping:
-                for n, rc in failed.items():
-                    print(
-                        f'[bringup] node {n} exited with code {rc}; stopping the graph',
-                        file=sys.stderr,
-                        flush=True,
-                    )
-                code = 1
+            launch(plan)
+            if plan.cpus:
+                print(f'[bringup] {plan.name} pinned to cpu {sorted(plan.cpus)}', flush=True)
+        while not stopping:
+            now = time.monotonic()
+            decision = None
+            for name, proc in procs.items():
+                rc = proc.poll()
+                if rc is None or name in final:
+                    continue
+                final[name] = rc
+                decision = supervisor.exited(name, rc, now)
+                stream = sys.stdout if decision.action == END else sys.stderr
+                print(f'[bringup] {decision.message}', file=stream, flush=True)
+                if decision.action != RESPAWN:
+                    break
+            if decision is not None and decision.action != RESPAWN:
+                code = decision.code
                 break
-            if 'plant' in finished or stopping or len(finished) == len(procs):
-                break
+            for name in supervisor.due(now):
+                del final[name]
+                launch(by_name[name])
+                print(f'[bringup] node {name} respawned (pid {procs[name].pid})', flush=True)
             time.sleep(0.05)
     finally:
-        for proc in procs.values():
-            if proc.poll() is None:
+        order = sorted(procs, key=lambda n: n not in clock)  # the plant first
+        for name in order:
+            proc = procs[name]
+            if proc.poll() is None and name not in signalled:
+                signalled.add(name)
                 proc.send_signal(signal.SIGINT)
+            if name in clock:  # the machine side ends (and finalises its log) first
+                _wait(name, proc, 10.0)
         deadline = time.monotonic() + 10.0
-        for name, proc in procs.items():
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                print(f'[bringup] node {name} ignored SIGINT; killing it', file=sys.stderr)
-                proc.kill()
-                proc.wait()
+        for name in order:
+            _wait(name, procs[name], max(0.1, deadline - time.monotonic()))
         for s, handler in old.items():
             signal.signal(s, handler)
+    codes = {n: p.returncode for n, p in procs.items()}
+    restarted = supervisor.respawns
+    summary = ', '.join(
+        f'{n} {c}' + (f' (respawned {restarted[n]}x)' if restarted.get(n) else '')
+        for n, c in codes.items()
+    )
+    print(f'[bringup] exit codes: {summary}', flush=True)
+    if code == 0 and any(c != 0 for n, c in codes.items() if n not in final):
+        code = 1  # a node that did not stop cleanly when asked
     return code
+
+
+def _wait(name: str, proc: subprocess.Popen, timeout: float) -> None:
+    try:
+        proc.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        print(f'[bringup] node {name} ignored SIGINT; killing it', file=sys.stderr, flush=True)
+        proc.kill()
+        proc.wait()
 
 
 def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) -> int:
@@ -239,9 +298,22 @@ def main(argv=None) -> int:
     params += [Path(p) for p in args.extra_params]
     try:
         if args.layout == 'composed':
+            if args.respawn:
+                print(
+                    '[bringup] --respawn needs separate processes (--layout processes or split): '
+                    'composed, a dead node is the whole graph',
+                    file=sys.stderr,
+                )
+                return 2
             return run_composed(specs, params, args.namespace, args.executor)
         plans = plan_processes(args.layout, specs, args.pin)
-        return run_processes(plans, specs, params, args.namespace, args.executor)
+        clock = {p.name for p in plans if any(s.drives_time for s in p.specs)}
+        try:
+            supervisor = Supervisor(clock, args.respawn, args.respawn_max, args.respawn_delay)
+        except ValueError as exc:
+            print(f'[bringup] --respawn-max/--respawn-delay: {exc}', file=sys.stderr)
+            return 2
+        return run_processes(plans, specs, params, args.namespace, args.executor, supervisor)
     finally:
         if extra is not None:
             extra.unlink(missing_ok=True)

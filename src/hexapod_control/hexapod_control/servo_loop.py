@@ -15,6 +15,11 @@ returns. Its parts:
 - ``ServoLoop``: the modes (``computed_torque``, ``pd``, ``hold``), the latched hold (legs held at
   their measured lengths, no direct kinematics needed) and its reset, around the control law
   (``computed_torque.ComputedTorqueController``).
+- Joining a running loop (a controller restarted, e.g. by ``bringup --respawn``, whose first
+  answer is for a tick after 0): if the platform is farther from the reference than
+  ``join_tolerance`` it holds instead (the platform was braked or held where it was while the
+  controller was gone, and the reference may have moved on); tracking from there would be a step
+  at the force limit. ``controller/reset`` resumes. At the graph's start (tick 0) nothing changes.
 
 Like ros2_controllers' ``update(time, period)``, time is the inputs' stamps (integer ns); there is
 no clock here.
@@ -28,6 +33,7 @@ from collections import OrderedDict
 import numpy as np
 
 from hexapod_control.computed_torque import MODES, ComputedTorqueController
+from hexapod_kinematics.rotations import rotation_angle_between
 
 BUFFER = 256
 """Inputs kept per kind while they wait to be joined."""
@@ -146,9 +152,13 @@ class ServoLoop:
         estimate_timeout_ns: int,
         reference_timeout_ns: int,
         mode: str = 'computed_torque',
+        join_tolerance: tuple[float, float] = (1e-3, 1e-2),
     ):
         if mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
+        self.join_tolerance = (float(join_tolerance[0]), float(join_tolerance[1]))
+        """(m, rad): the most the platform may be from the reference when joining a running
+        loop without holding (module docstring)."""
         self.law = law
         self.join = TickJoin(period_ns, wait_for_reference)
         self.watchdog = Watchdog(estimate_timeout_ns, reference_timeout_ns)
@@ -228,12 +238,31 @@ class ServoLoop:
         if joined is None:
             return None
         stamp, (p, R), twist, (p_d, R_d, twist_d, accel_d) = joined
+        if not self.started and stamp > 0 and self.measured is not None:
+            reason = self._join_distance(p, R, p_d, R_d)
+            if reason:
+                self.started = True
+                self.enter_hold(reason)
+                m = self.measured
+                return self._answered(stamp, self.law.hold(m[1], m[2]), hold=True)
         if self.mode == 'computed_torque':
             tau = self.law.computed_torque(p, R, twist, p_d, R_d, twist_d, accel_d)
         else:
             tau = self.law.pd(p, R, twist, p_d, R_d, twist_d)
         self.started = True
         return self._answered(stamp, tau, hold=False)
+
+    def _join_distance(self, p, R, p_d, R_d) -> str:
+        """Why joining a running loop holds ('' if the platform is at the reference)."""
+        dp = float(np.linalg.norm(np.asarray(p_d) - np.asarray(p)))
+        dr = rotation_angle_between(R_d, R)
+        if dp <= self.join_tolerance[0] and dr <= self.join_tolerance[1]:
+            return ''
+        return (
+            f'joined a running loop {dp * 1e3:.3f} mm / {dr * 1e3:.3f} mrad from the reference '
+            f'(tolerance {self.join_tolerance[0] * 1e3:g} mm / {self.join_tolerance[1] * 1e3:g} '
+            'mrad): controller/reset resumes'
+        )
 
     def _answered(self, stamp: int, tau: np.ndarray, hold: bool) -> Command:
         self.last_answered_ns = stamp

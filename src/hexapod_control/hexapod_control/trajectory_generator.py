@@ -493,6 +493,22 @@ class TrajectoryGenerator:
             )
         return self._run(kind, t, False, lambda _start: path, validate=False)
 
+    def restart_at(self, t: float, position, orientation) -> None:
+        """Start the time line again at ``t`` s, at rest at the pose (position (3,) m,
+        orientation quaternion or matrix), e.g. the measured pose when the node joins a running
+        loop. No command is running afterwards (no event); raises ``TrajectoryInputError``."""
+        t = float(t)
+        if not math.isfinite(t) or t < self._time:
+            raise TrajectoryInputError(f'restart time {t!r} s is before the last time seen')
+        try:
+            p = _finite_vector(position, 3, 'position')
+            R = rotation_from(orientation)
+        except CommandError as exc:
+            raise TrajectoryInputError(str(exc)) from None
+        self._path = HoldPath(p, R)
+        self._t0 = self._time = t
+        self._done = True
+
     def halt(self, t: float) -> CommandResult:
         """Decelerate to rest within the acceleration and jerk limits, from the state at ``t``."""
         return self._run('halt', t, False, self._plan_halt, validate=False)

@@ -456,6 +456,15 @@ class ProgramRunner:
         """True once every command has been issued."""
         return self._next >= len(self.schedule.commands)
 
+    def skip_before(self, t: float) -> int:
+        """Drop the commands due before ``t`` s (a node joining a running loop: they are past,
+        and the platform is not where the program left it); returns how many."""
+        commands = self.schedule.commands
+        first = self._next
+        while self._next < len(commands) and commands[self._next].time < t - _TIME_TOLERANCE:
+            self._next += 1
+        return self._next - first
+
     def issue_due(
         self, generator: TrajectoryGenerator, t: float
     ) -> list[tuple[ScheduledCommand, CommandResult]]:

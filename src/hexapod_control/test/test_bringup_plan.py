@@ -37,3 +37,44 @@ def test_split_layout_on_one_core_pins_nothing(monkeypatch, cores):
 def test_split_layout_keeps_a_selection():
     plans = plan_processes('split', select(without='guard'), pin='none')
     assert 'guard' not in {s.name for p in plans for s in p.specs}
+
+
+# --- the failure policy (hexapod_control.supervision) ---------------------------------------
+
+
+def test_a_dead_node_stops_the_graph_without_respawn_and_names_how_it_died():
+    from hexapod_control.supervision import STOP, Supervisor
+
+    s = Supervisor({'plant'})
+    d = s.exited('controller', -9, 10.0)
+    assert d.action == STOP and d.code == 1
+    assert (
+        d.message
+        == 'node controller killed by SIGKILL; stopping the graph (--respawn restarts it)'
+    )
+    assert s.exited('ik', 3, 0.0).message.startswith('node ik exited with code 3')
+
+
+def test_respawn_restarts_a_node_after_the_delay_at_most_max_times():
+    from hexapod_control.supervision import RESPAWN, STOP, Supervisor
+
+    s = Supervisor({'plant'}, respawn=True, max_respawns=2, delay_s=0.5)
+    for i in (1, 2):
+        d = s.exited('dk_observer', -9, 10.0 * i)
+        assert d.action == RESPAWN and d.at == 10.0 * i + 0.5 and f'({i} of 2)' in d.message
+        assert s.due(10.0 * i + 0.4) == [] and s.due(10.0 * i + 0.5) == ['dk_observer']
+        assert s.due(10.0 * i + 1.0) == []  # once
+    d = s.exited('dk_observer', 1, 40.0)
+    assert d.action == STOP and 'after 2 respawns' in d.message and d.code == 1
+
+
+def test_the_clock_is_never_respawned_and_its_normal_end_ends_the_graph():
+    from hexapod_control.supervision import END, STOP, Supervisor
+
+    s = Supervisor({'plant'}, respawn=True)
+    assert s.exited('plant', 0, 1.0).action == END
+    d = s.exited('plant', -9, 1.0)
+    assert d.action == STOP and d.code == 1 and "graph's clock" in d.message
+    assert s.exited('plant', 2, 1.0).code == 2  # a configuration error keeps its code
+    with pytest.raises(ValueError):
+        Supervisor({'plant'}, max_respawns=-1)

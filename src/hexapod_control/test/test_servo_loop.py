@@ -151,3 +151,32 @@ def test_tick_answers_recall_what_was_sent_for_a_tick_and_forget_the_oldest():
     assert answers.recall(0) is None and len(answers) == 2
     with pytest.raises(ValueError, match='depth'):
         TickAnswers(depth=0)
+
+
+def test_joining_a_running_loop_far_from_the_reference_holds_and_near_it_tracks():
+    """A controller restarted on a running loop (first answer after tick 0): the estimate 1 mm +
+    1 um from the reference of tick 40 (the platform braked while the reference moved on) is a
+    hold naming the distance; 1 um from it is tracked; at tick 0 the same distance is tracked
+    (the graph's start is unchanged)."""
+    far = _loop(wait=False)
+    far.join_tolerance = (0.5e-3, 1e-2)
+    lengths = np.full(6, 0.5)
+    far.measurement(40 * P, lengths, np.zeros(6))
+    far.reference(40 * P, _ref(41))  # x = 41 mm, the estimate at 40 mm + 1 um
+    out = _estimate(far, 40)
+    assert out.hold and out.stamp == 40 * P and far.mode == 'hold'
+    assert 'joined a running loop 0.999 mm / 0.000 mrad' in far.hold_reason
+    assert far.law.held == 0.5 and not any(c[0] == 'ct' for c in far.law.calls)
+    assert far.measurement(41 * P, lengths, np.zeros(6)).hold  # and keeps holding
+
+    near = _loop(wait=False)
+    near.measurement(40 * P, lengths, np.zeros(6))
+    near.reference(40 * P, _ref(40))
+    out = _estimate(near, 40)
+    assert not out.hold and near.mode == 'computed_torque' and near.law.calls[-1][0] == 'ct'
+
+    start = _loop(wait=False)
+    start.join_tolerance = (0.5e-3, 1e-2)
+    start.measurement(0, lengths, np.zeros(6))
+    start.reference(0, _ref(1))
+    assert not _estimate(start, 0).hold

@@ -732,3 +732,20 @@ def test_a_verdict_without_reason_is_explained_by_its_describe():
     assert (
         result.reason == 'validator: rejected: layer leg_stroke (leg_3 max) at t=0.2 s by 1.2 mm'
     )
+
+
+def test_restart_at_starts_the_time_line_at_rest_at_a_given_pose():
+    """A trajectory node joining a running loop starts at the measured pose (restart_at)."""
+    gen = TrajectoryGenerator(LIMITS, 1e-3, HOME, np.eye(3))
+    p = HOME + np.array([0.003, -0.001, 0.002])
+    R = exp_so3(np.array([0.02, -0.01, 0.05]))
+    gen.restart_at(7.25, p, R)
+    s = gen.update(7.25)
+    np.testing.assert_array_equal(s.position, p)
+    np.testing.assert_allclose(s.rotation, R, atol=1e-15)
+    assert not s.twist.any() and not gen.is_moving() and gen.pop_events() == []
+    with pytest.raises(TrajectoryInputError, match='before the last time'):
+        gen.restart_at(7.0, p, R)
+    with pytest.raises(TrajectoryInputError, match='position'):
+        gen.restart_at(8.0, [np.nan, 0, 0], R)
+    assert gen.command_pose(7.3, HOME, [0, 0, 0, 1]).accepted  # and moves on from there

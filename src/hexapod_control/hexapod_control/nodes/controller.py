@@ -158,6 +158,25 @@ class ControllerNode(Node):
             self, 'controller.status_period', 0.1, 'period of controller/status, s (sim)',
             0.0, 60.0))  # fmt: skip
 
+        join_tolerance = (
+            declare(
+                self,
+                'controller.join_position_tolerance',
+                1e-3,
+                'joining a running loop (a restarted controller) farther than this from the '
+                'reference holds until controller/reset, m',
+                0.0,
+                1.0,
+            ),
+            declare(
+                self,
+                'controller.join_orientation_tolerance',
+                1e-2,
+                'the same for the orientation, rad',
+                0.0,
+                3.2,
+            ),
+        )
         self.loop = ServoLoop(
             self.law,
             self.period_ns,
@@ -165,6 +184,7 @@ class ControllerNode(Node):
             estimate_timeout_ns,
             reference_timeout_ns,
             mode,
+            join_tolerance,
         )
         self.answers = TickAnswers(depth=1)
         self.counts = {'commands': 0, 'hold_commands': 0, 'rejected_inputs': 0, 'saturated': 0}
@@ -194,7 +214,10 @@ class ControllerNode(Node):
         except cv.MessageError as exc:
             self._reject(f'reference: {exc}')
             return
+        reason = self.loop.hold_reason
         self._send(self.loop.reference(stamp, (p, R, twist, accel)))
+        if self.loop.hold_reason != reason:
+            self._report_hold(stamp)
 
     def on_pose(self, data: bytes) -> None:
         try:
@@ -214,7 +237,10 @@ class ControllerNode(Node):
         if again is not None:  # a repeated tick (the plant's start handshake): the same answer
             self.pub.publish(again)
             return
+        reason = self.loop.hold_reason
         self._send(self.loop.twist(stamp, twist))
+        if self.loop.hold_reason != reason:
+            self._report_hold(stamp)
 
     def on_joint_states(self, data: bytes) -> None:
         try:
@@ -228,10 +254,14 @@ class ControllerNode(Node):
             return
         reason = self.loop.hold_reason
         command = self.loop.measurement(stamp, lengths, rates)
-        if self.loop.hold_reason and self.loop.hold_reason != reason:
-            self.get_logger().error(f'watchdog: holding the legs: {self.loop.hold_reason}')
-            self._publish_status(stamp)
+        if self.loop.hold_reason != reason:
+            self._report_hold(stamp)
         self._send(command)
+
+    def _report_hold(self, stamp: int) -> None:
+        if self.loop.hold_reason:
+            self.get_logger().error(f'holding the legs: {self.loop.hold_reason}')
+            self._publish_status(stamp)
 
     # --- output --------------------------------------------------------------------------------
 

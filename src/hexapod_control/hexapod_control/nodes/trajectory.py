@@ -16,6 +16,7 @@ older than the previous command's (time going backwards is rejected).
 
 from __future__ import annotations
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -34,6 +35,7 @@ from hexapod_kinematics.geometry import find_config_file
 from hexapod_kinematics.ros import cdr
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros.executor import run_node
+from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import (
     ConfigError,
     declare,
@@ -140,9 +142,16 @@ class TrajectoryNode(Node):
         self.answers = TickAnswers(depth=3)  # the last ticks' references, by tick index
         self.last_clock_tick = -1
         self.status = DiagnosticStatus()
+        self.log = ThrottledLog(self)
         self.pub = LoopPublisher(self, MultiDOFJointTrajectory, 'platform/reference', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'trajectory/status', COMMAND_QOS)
         self.create_subscription(Clock, '/clock', self.on_clock, self.loop_qos, raw=True)
+        # Until the first clock: a node started on a running loop (respawned) begins at the
+        # measured pose, not at home (``_join``).
+        self.estimate = None
+        self.estimate_sub = self.create_subscription(
+            PoseStamped, 'platform/pose_estimate', self.on_estimate, self.loop_qos, raw=True
+        )
         self.create_subscription(
             PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QOS
         )
@@ -153,10 +162,41 @@ class TrajectoryNode(Node):
 
     # --- the tick -----------------------------------------------------------------------------
 
+    def on_estimate(self, data: bytes) -> None:
+        try:
+            stamp, _, p, R = cv.pose_from_cdr(data)
+        except cv.MessageError:
+            return
+        self.estimate = (stamp, p, R)
+
+    def _join(self, now_tick: int) -> bool:
+        """The first clock. At tick 0 (the graph's start) the reference starts at home; later
+        (this node was restarted on a running loop) it starts at rest at the measured pose, the
+        program's past steps skipped, once an estimate has arrived. False: not yet."""
+        if now_tick > 0:
+            if self.estimate is None:
+                self.log('warning', f'joined a running loop at tick {now_tick}: waiting for '
+                         'platform/pose_estimate before publishing a reference')  # fmt: skip
+                return False
+            _, p, R = self.estimate
+            t = now_tick * self.period_ns * 1e-9
+            self.generator.restart_at(t, p, R)
+            skipped = self.runner.skip_before(t) if self.runner is not None else 0
+            self.get_logger().warning(
+                f'joined a running loop at {t:.3f} s: the reference starts at rest at the '
+                f'measured pose {np.round(p, 6).tolist()} m'
+                + (f'; {skipped} past program steps skipped' if skipped else '')
+            )
+        self.destroy_subscription(self.estimate_sub)
+        self.estimate_sub = None
+        self.next_tick = now_tick
+        return True
+
     def on_clock(self, data: bytes) -> None:
         now_tick = cdr.read_clock(data) // self.period_ns
         if self.next_tick is None:
-            self.next_tick = now_tick
+            if not self._join(now_tick):
+                return
         elif now_tick <= self.last_clock_tick:  # a repeated tick (the plant's start handshake)
             for k in (now_tick, now_tick + 1):
                 again = self.answers.recall(k)

@@ -2,17 +2,28 @@
 
 A node declares parameters (with descriptors and units), builds its core from them once, creates
 pubs/subs, and converts and delegates in callbacks; ``run_node`` is its Jazzy ``main()``.
+
+Shutdown: SIGINT and SIGTERM are a request to stop (``stop_requested``), not an exception. rclpy's
+own handlers shut the context down from inside the signal handler, so callbacks still being
+dispatched failed with "publisher's context is invalid", a second signal raised KeyboardInterrupt
+inside ``destroy_node``, and nodes frozen by ``tune_garbage_collector`` outlived the interpreter
+(``nanobind: leaked ... ruckig``). Here the loop finishes the callback it is in, sees the request
+at its next check (within its wait timeout, <= 0.1 s), and ``run_graph`` tears down in order: the
+nodes' ``close()`` (the plant finalises its log), the executor, the nodes, a collection of what
+start-up froze, then the context. Repeated signals during that are ignored; exit code 0.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 
 from hexapod_kinematics.geometry import PresetError
 from hexapod_kinematics.ros.params import ConfigError
@@ -35,14 +46,54 @@ def make_executor(kind: str = 'events', context=None):
     raise ConfigError(f'executor must be one of {EXECUTORS}, got {kind!r}')
 
 
+class StopRequest:
+    """SIGINT/SIGTERM recorded as a request to stop (module docstring); one per process."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum = 0
+        self._previous: dict[int, object] = {}
+
+    @property
+    def requested(self) -> bool:
+        return self.signum != 0
+
+    def _handle(self, signum, _frame) -> None:
+        if not self.signum:
+            self.signum = signum
+
+    def install(self) -> None:
+        """Handle SIGINT and SIGTERM here (main thread only; elsewhere nothing is installed)."""
+        self.signum = 0
+        try:
+            for s in self.SIGNALS:
+                self._previous[s] = signal.signal(s, self._handle)
+        except ValueError:  # not the main thread: the caller stops the loop by other means
+            self._previous.clear()
+
+    def restore(self) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous.clear()
+
+
+STOP = StopRequest()
+
+
+def stop_requested() -> bool:
+    """True once this process got SIGINT or SIGTERM (under ``run_graph``)."""
+    return STOP.signum != 0
+
+
 def spin(executor, context=None, period: float = 0.1) -> None:
-    """Dispatch callbacks until shutdown.
+    """Dispatch callbacks until shutdown or a stop request (SIGINT/SIGTERM).
 
     ``EventsExecutor.spin()`` is broken in the 7.1.6 wheel (busy-loops, never dispatches, ignores
     SIGINT; reference/loop-limit.md finding 1), so both executors are driven by ``spin_once``.
     """
     ok = (lambda: context.ok()) if context is not None else rclpy.ok
-    while ok():
+    while STOP.signum == 0 and ok():
         executor.spin_once(timeout_sec=period)
 
 
@@ -79,18 +130,22 @@ def tune_garbage_collector(thresholds=GC_THRESHOLDS) -> None:
 
 def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind: str) -> int:
     """The Jazzy ``main()`` of one process: init, build every node, one executor, spin, and a
-    clean shutdown on SIGINT/SIGTERM. Returns the exit code (2: a configuration error).
+    clean shutdown on SIGINT/SIGTERM (module docstring). Returns the exit code (0, also after a
+    signal; 2: a configuration error).
 
     A node with a ``run(executor)`` method (the plant, which drives time) gets the loop; without
     one the executor is spun. ``$HEXAPOD_PROFILE`` profiles every callback (``profiling``).
     """
-    rclpy.init(args=list(argv))
+    STOP.install()
+    rclpy.init(args=list(argv), signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     executor = profile = None
     code = 0
     try:
         try:
             for factory in factories:
+                if STOP.requested:  # stopped while starting: build no more
+                    break
                 nodes.append(factory())
         except ValueError as exc:  # every configuration error is a ValueError subclass
             raise ConfigError(str(exc)) from None
@@ -100,7 +155,9 @@ def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind
         profile = CallbackProfile.from_environment(nodes)
         tune_garbage_collector()
         driver = next((n for n in nodes if hasattr(n, 'run')), None)
-        if driver is not None:
+        if STOP.requested:
+            pass
+        elif driver is not None:
             driver.run(executor)
         else:
             spin(executor)
@@ -122,8 +179,22 @@ def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind
             executor.shutdown()
         for node in nodes:
             node.destroy_node()
+        nodes.clear()
+        executor = profile = driver = None
+        release_frozen_objects()
         rclpy.try_shutdown()
+        STOP.restore()
     return code
+
+
+def release_frozen_objects() -> None:
+    """Collect what ``tune_garbage_collector`` froze (the destroyed nodes and their cores are
+    cycles there): a compiled object still alive at interpreter exit is reported as a leak
+    (``nanobind: leaked ... ruckig.Ruckig``)."""
+    import gc
+
+    gc.unfreeze()
+    gc.collect()
 
 
 def run_node(factory: Callable[[], Node], args: Sequence[str] | None = None) -> int:

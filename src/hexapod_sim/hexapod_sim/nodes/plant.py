@@ -55,7 +55,7 @@ from hexapod_kinematics.geometry import LEG_NAMES
 from hexapod_kinematics.realtime import RealtimeReport
 from hexapod_kinematics.ros import cdr
 from hexapod_kinematics.ros import conversions as cv
-from hexapod_kinematics.ros.executor import run_node
+from hexapod_kinematics.ros.executor import STOP, run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import (
     declare_robot,
@@ -207,6 +207,8 @@ class PlantNode(Node):
             self.log('error', f'no command for {silent * 1e-9:.3f} s: brake engaged')
             self.sim.set_brake(True)
             self.brake_engagements += 1
+            t_ns = k * self.period_ns  # said at once (a dead controller is worth knowing now)
+            self._send(self.diag_pub, cv.diagnostic_array(t_ns, [self._status(t_ns)]))
         self._measured = self.sim.measure()
 
     def send_clock(self, t_ns: int) -> None:
@@ -367,10 +369,11 @@ class PlantNode(Node):
         self.realtime = realtime.apply(self.realtime_settings)  # the DDS threads exist now
         for warning in self.realtime.warnings:
             self.get_logger().warning(warning)
-        ok = self.context.ok  # 1.8 µs a call (a lock): checked every 64 iterations;
-        n = 0  # spin_once raises ExternalShutdownException on SIGINT/SIGTERM anyway
+        ok = self.context.ok  # 1.8 µs a call (a lock): checked every 64 iterations
+        stop = STOP  # SIGINT/SIGTERM: a request, seen at once (an attribute read)
+        n = 0
         try:
-            while n & 63 or ok():
+            while not stop.signum and (n & 63 or ok()):
                 n += 1
                 wait = sched.update(pc(), thread_cpu() if sched.needs_cpu_time else 0)
                 if wait != NO_WAIT:

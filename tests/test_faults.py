@@ -1,0 +1,376 @@
+"""Faults of the graph itself (issue 11, rows 8-13), done to the real executables over DDS.
+
+- Clean shutdown (row 11): SIGINT or SIGTERM to bringup, or SIGINT to its process group (Ctrl-C),
+  in the composed, processes and split layouts: every node exits 0, nothing prints a traceback,
+  a leak report or an invalid-context error, and the log is finalised.
+- Node failure policy (row 10): without ``--respawn`` a dead node stops the graph cleanly (exit
+  1, the node and its signal named, the others exit 0, the log finalised); with it the node is
+  started again and rejoins the running loop, the platform held meanwhile (the plant brakes within
+  ``plant.command_timeout`` of the controller's last command; the controller holds while the
+  observer is gone), and the platform tracks a command afterwards.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+from mcap.reader import make_reader
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from hexapod_kinematics.geometry import load_preset
+from hexapod_kinematics.inverse_kinematics import leg_lengths
+from hexapod_kinematics.ros import conversions as cv
+from hexapod_kinematics.ros.executor import make_executor
+from hexapod_kinematics.ros.qos import COMMAND_QOS
+from hexapod_sim.mcap_log import LogReader
+from hexapod_sim.ros.recorder import deserialize
+
+pytestmark = pytest.mark.system
+PRESET = load_preset('inria_left_hand')
+G = PRESET.geometry
+HOME = G.home_position
+NOISE = re.compile(
+    r'Traceback|KeyboardInterrupt|nanobind: leaked|context is invalid|Exception in|'
+    r'ExternalShutdownException|Segmentation|core dumped'
+)
+
+
+class Client:
+    """A user of the graph: commands over topics and services, and what the graph reports."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('fault_client', namespace='hexapod', context=context)
+        self.ex = make_executor('events', context=context)
+        self.ex.add_node(self.node)
+        self.sim = 0
+        self.statuses: list[DiagnosticStatus] = []
+        self.controller: list[DiagnosticStatus] = []
+        self.plant: list[tuple[int, dict]] = []
+        self.truth = None
+        n = self.node
+        n.create_subscription(PoseStamped, 'platform/pose_truth', self._truth, 10)
+        n.create_subscription(Clock, '/clock', self._clock, 10)
+        self.status_sub = n.create_subscription(
+            DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QOS
+        )
+        n.create_subscription(
+            DiagnosticStatus, 'controller/status', self.controller.append, COMMAND_QOS
+        )
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._diagnostics, COMMAND_QOS)
+        self.pose_pub = n.create_publisher(PoseStamped, 'platform/target_pose', COMMAND_QOS)
+        self.traj_pub = n.create_publisher(
+            MultiDOFJointTrajectory, 'platform/trajectory', COMMAND_QOS
+        )
+        self.reset_client = n.create_client(Trigger, 'controller/reset')
+
+    def _clock(self, msg):
+        self.sim = cv.stamp_to_ns(msg.clock)
+
+    def _truth(self, msg):
+        self.truth = cv.pose_from_msg(msg.pose)[0]
+
+    def at(self, position, tolerance=0.3e-3, timeout=30):
+        """True once the true platform position is within ``tolerance`` m of ``position``."""
+        return self.spin(
+            lambda: (
+                self.truth is not None
+                and np.linalg.norm(self.truth - np.asarray(position)) < tolerance
+            ),
+            timeout,
+        )
+
+    def tracking(self, timeout=60):
+        """Make sure the controller tracks (a reset if it holds); True once it does."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.spin(lambda: bool(self.controller), 5.0):
+                mode = cv.status_values(self.controller[-1]).get('mode')
+                if mode == 'computed_torque':
+                    return True
+                self.reset_controller(10)
+            self.spin(lambda: False, 0.3)
+        return False
+
+    def _diagnostics(self, msg):
+        for s in msg.status:
+            if s.name == 'plant':
+                self.plant.append((cv.stamp_to_ns(msg.header.stamp), cv.status_values(s)))
+
+    def kinds(self):
+        return [cv.status_values(s)['kind'] for s in self.statuses]
+
+    def spin(self, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.ex.spin_once(timeout_sec=0.01)
+        return bool(predicate())
+
+    def wait_running(self, sim_ns=300_000_000, timeout=180):
+        return self.spin(
+            lambda: (
+                self.sim >= sim_ns
+                and self.pose_pub.get_subscription_count() > 0
+                and self.status_sub.get_publisher_count() > 0
+            ),
+            timeout,
+        )
+
+    def move(self, position, timeout=60):
+        """Send a target pose; True once it is done."""
+        done = self.kinds().count('done')
+        self.pose_pub.publish(cv.pose_stamped(np.asarray(position), np.eye(3), 0))
+        return self.spin(lambda: self.kinds().count('done') > done, timeout)
+
+    def reset_controller(self, timeout=30):
+        """controller/reset until it answers success (the inputs may still be stale)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if not self.reset_client.wait_for_service(timeout_sec=1.0):
+                continue
+            future = self.reset_client.call_async(Trigger.Request())
+            if self.spin(future.done, 5.0) and future.result().success:
+                return future.result().message
+            self.spin(lambda: False, 0.2)
+        return None
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+
+
+def _children(pid: int) -> dict[str, int]:
+    """{executable name: pid} of the processes ``pid`` started (Linux /proc)."""
+    out = {}
+    try:
+        kids = Path(f'/proc/{pid}/task/{pid}/children').read_text().split()
+    except OSError:
+        return out
+    for kid in kids:
+        try:
+            argv = Path(f'/proc/{kid}/cmdline').read_bytes().split(b'\0')
+        except OSError:
+            continue
+        words = [a.decode(errors='replace') for a in argv if a]
+        if words and 'python' in Path(words[0]).name:  # re-executed by the rclpy wheels
+            words = words[1:]
+        if '--nodes' in words:  # a composed group (split layout): bringup --nodes a,b,...
+            group = words[words.index('--nodes') + 1]
+            out['stack' if 'controller' in group else 'plant'] = int(kid)
+        elif words:
+            out[Path(words[0]).name] = int(kid)
+    return out
+
+
+def _read_finalised(log: Path) -> int:
+    """The log's message count through mcap's indexed reader (fails on an unfinalised log)."""
+    with open(log, 'rb') as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None, f'{log}: no summary'
+        n = sum(1 for _ in reader.iter_messages())
+    assert n == summary.statistics.message_count
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        with LogReader(log) as r:
+            assert not r.truncated
+    return n
+
+
+def _messages(log, topic):
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        with LogReader(log) as r:
+            return [deserialize(m) for m in r.messages(topics=[topic])]
+
+
+def _assert_inside_strokes(log):
+    for t in _messages(log, '/hexapod/platform/pose_truth'):
+        p, R = cv.pose_from_msg(t.pose)
+        rho = leg_lengths(G, p, R)
+        assert np.all(rho >= G.leg_length_min) and np.all(rho <= G.leg_length_max), rho
+
+
+# --- clean shutdown (row 11) -------------------------------------------------------------------
+
+SHUTDOWNS = [
+    # composed: every node of the one process gets the signal itself
+    ('composed', signal.SIGINT, 'group'),
+    ('composed', signal.SIGTERM, 'bringup'),
+    ('composed', signal.SIGINT, 'bringup'),
+    # processes and split: the launcher forwards it (bringup), or every child gets it twice,
+    # from the terminal and from the launcher (group)
+    ('processes', signal.SIGINT, 'group'),
+    ('processes', signal.SIGTERM, 'bringup'),
+    ('split', signal.SIGINT, 'group'),
+    ('split', signal.SIGTERM, 'bringup'),
+]
+"""Each signal (SIGINT, SIGTERM, Ctrl-C to the group) in each layout where its path differs: the
+nodes handle both signals alike, the launcher forwards both alike."""
+
+
+@pytest.mark.parametrize(
+    ('layout', 'sig', 'target'),
+    SHUTDOWNS,
+    ids=[f'{layout}-{sig.name}-{target}' for layout, sig, target in SHUTDOWNS],
+)
+def test_a_signal_stops_every_node_cleanly_and_finalises_the_log(
+    graph, rclpy_context, layout, sig, target
+):
+    log = graph.start(layout=layout, duration=120.0, program='demo_program.yaml')
+    client = Client(rclpy_context)
+    try:
+        assert client.spin(lambda: client.sim >= 200_000_000, 180), 'the loop did not start'
+    finally:
+        client.close()
+    proc = graph.current
+    if target == 'group':
+        os.killpg(proc.pid, sig)  # Ctrl-C: the launcher and every node get it
+    else:
+        proc.send_signal(sig)
+    rc = proc.wait(timeout=60)
+    out = graph.processes.output(graph.current_name)
+    assert rc == 0, out[-4000:]
+    assert not NOISE.search(out), NOISE.search(out).group(0) + '\n' + out[-4000:]
+    if layout != 'composed':  # bringup reports every child's exit code
+        codes = re.search(r'\[bringup\] exit codes: (.*)', out)
+        assert codes, out[-3000:]
+        assert all(c.split()[1] == '0' for c in codes.group(1).split(', ')), codes.group(1)
+    assert 'log finalised' in out
+    assert _read_finalised(log) > 1000
+
+
+# --- node failure policy (row 10) --------------------------------------------------------------
+
+
+def test_a_dead_node_stops_the_graph_cleanly_without_respawn(graph, rclpy_context):
+    """Split layout, the controller stack SIGKILLed: bringup names it and how it died, stops the
+    plant cleanly (exit 0, log finalised) and exits 1."""
+    log = graph.start(layout='split', duration=120.0, mode='realtime', sets=('*:timing.rate=250',))
+    client = Client(rclpy_context)
+    try:
+        assert client.wait_running(), 'the loop did not start'
+    finally:
+        client.close()
+    proc = graph.current
+    pids = _children(proc.pid)
+    os.kill(pids['stack'], signal.SIGKILL)
+    rc = proc.wait(timeout=60)
+    out = graph.processes.output(graph.current_name)
+    assert rc == 1, out[-3000:]
+    assert 'node stack killed by SIGKILL; stopping the graph (--respawn restarts it)' in out
+    assert re.search(r'exit codes: stack -9, plant 0', out), out[-2000:]
+    assert not NOISE.search(out), out[-4000:]
+    assert _read_finalised(log) > 200
+    _assert_inside_strokes(log)
+
+
+def test_respawned_nodes_rejoin_the_running_loop_and_the_platform_holds_meanwhile(
+    graph, rclpy_context
+):
+    """Processes layout, realtime 250 Hz, ``--respawn``. At rest at a target 5 mm up and 4 mm to
+    the side: the controller SIGKILLed -> the plant brakes within plant.command_timeout of its
+    last command, the new controller releases it; the observer SIGKILLed -> the controller
+    holds, the new observer's estimates and a reset resume it; the trajectory SIGKILLed -> the
+    new one starts its reference at the measured pose (not at home); then a new target is
+    tracked. One continuous, finalised log; the legs never leave their strokes."""
+    T1 = HOME + np.array([0.004, 0.0, 0.005])
+    T2 = HOME + np.array([-0.003, 0.002, 0.002])
+    # The watchdog's timeouts at 10x the defaults: six processes on this 2-core VM at 200 Hz miss
+    # ~30 % of their ticks under load, and a hold of its own would blur what a kill does.
+    log = graph.start(
+        duration=200.0,
+        mode='realtime',
+        sets=(
+            '*:timing.rate=200',
+            'controller:controller.estimate_timeout=0.1',
+            'controller:controller.reference_timeout=0.3',
+        ),
+        extra=('--respawn',),
+    )
+    client = Client(rclpy_context)
+    bringup = graph.current
+
+    def respawned(name, old):
+        return client.spin(lambda: _children(bringup.pid).get(name) not in (None, old), 30)
+
+    try:
+        assert client.wait_running(), 'the loop did not start'
+        assert client.tracking() and client.move(T1) and client.at(T1), client.kinds()
+        # 1. the controller: the plant brakes, the new controller takes over
+        pids = _children(bringup.pid)
+        last_ok = client.sim
+        os.kill(pids['controller'], signal.SIGKILL)
+        assert client.spin(
+            lambda: any(v.get('brake') == 'True' and t > last_ok for t, v in client.plant), 30
+        ), 'the plant did not brake'
+        assert respawned('controller', pids['controller'])
+        n = len(client.controller)
+        assert client.spin(lambda: len(client.controller) > n, 60), 'no new controller'
+        assert client.spin(lambda: client.plant[-1][1].get('brake') == 'False', 60)
+        assert client.tracking() and client.at(T1)
+        # 2. the observer: the controller holds, then resumes after a reset
+        pids = _children(bringup.pid)
+        os.kill(pids['dk_observer'], signal.SIGKILL)
+        assert client.spin(
+            lambda: cv.status_values(client.controller[-1]).get('mode') == 'hold', 30
+        ), 'the controller did not hold'
+        assert respawned('dk_observer', pids['dk_observer'])
+        assert client.tracking() and client.at(T1)
+        # 3. the trajectory: the new one starts at the measured pose, not at home
+        pids = _children(bringup.pid)
+        os.kill(pids['trajectory'], signal.SIGKILL)
+        assert respawned('trajectory', pids['trajectory'])
+        assert client.spin(
+            lambda: 'joined a running loop' in graph.processes.output(graph.current_name), 60
+        )
+        assert client.wait_running(client.sim), 'the new trajectory node is not matched'
+        assert client.tracking() and client.at(T1)
+        assert client.move(T2) and client.at(T2), client.kinds()
+        graph.processes.assert_alive()
+    finally:
+        client.close()
+    bringup.send_signal(signal.SIGINT)
+    rc = bringup.wait(timeout=60)
+    out = graph.processes.output(graph.current_name)
+    assert rc == 0, out[-4000:]
+    for node in ('controller', 'dk_observer', 'trajectory'):
+        assert f'node {node} killed by SIGKILL; respawning it' in out, out[-3000:]
+        assert re.search(rf'{node} 0 \(respawned 1x\)', out), out[-2000:]
+    joined = re.search(r'joined a running loop at [\d.]+ s: .* measured pose \[(.*)\] m', out)
+    assert joined and np.allclose(
+        [float(x) for x in joined.group(1).split(',')], T1, atol=0.3e-3
+    ), out[-3000:]
+    assert _read_finalised(log) > 10_000
+    _assert_inside_strokes(log)
+    # the brake came within command_timeout (0.05 s) + two ticks of the last command
+    commands = sorted(
+        cv.stamp_to_ns(c.header.stamp) for c in _messages(log, '/hexapod/legs/effort_command')
+    )
+    gaps = np.diff(commands)
+    k = int(np.argmax(gaps))
+    assert gaps[k] > 0.2e9, 'no gap in the commands while the controller was dead'
+    brakes = [
+        cv.stamp_to_ns(d.header.stamp)
+        for d in _messages(log, '/diagnostics')
+        for s in d.status
+        if s.name == 'plant' and cv.status_values(s).get('brake') == 'True'
+    ]
+    first = min(b for b in brakes if b > commands[k])
+    assert first - commands[k] <= 0.05e9 + 2 * 5_000_000, (first - commands[k]) * 1e-9
+    truth = _messages(log, '/hexapod/platform/pose_truth')
+    p_end = cv.pose_from_msg(truth[-1].pose)[0]
+    np.testing.assert_allclose(p_end, T2, atol=0.2e-3)
