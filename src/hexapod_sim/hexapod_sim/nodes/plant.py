@@ -55,7 +55,7 @@ from hexapod_kinematics.geometry import LEG_NAMES
 from hexapod_kinematics.realtime import RealtimeReport
 from hexapod_kinematics.ros import cdr
 from hexapod_kinematics.ros import conversions as cv
-from hexapod_kinematics.ros.executor import run_node
+from hexapod_kinematics.ros.executor import STOP, run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import (
     declare_robot,
@@ -212,6 +212,8 @@ class PlantNode(Node):
             self.log('error', f'no command for {silent * 1e-9:.3f} s: brake engaged')
             self.sim.set_brake(True)
             self.brake_engagements += 1
+            t_ns = k * self.period_ns  # said at once (a dead controller is worth knowing now)
+            self._send(self.diag_pub, cv.diagnostic_array(t_ns, [self._status(t_ns)]))
         self._measured = self.sim.measure()
 
     def send_clock(self, t_ns: int) -> None:
@@ -377,10 +379,11 @@ class PlantNode(Node):
             # for 50 ms a second (measured here: a brake each second at 5 kHz). It sleeps in
             # the executor's wait instead, and a FIFO thread wakes up on time.
             sched.config = dataclasses.replace(sched.config, busy_wait_ns=0)
-        ok = self.context.ok  # 1.8 µs a call (a lock): checked every 64 iterations;
-        n = 0  # spin_once raises ExternalShutdownException on SIGINT/SIGTERM anyway
+        ok = self.context.ok  # 1.8 µs a call (a lock): checked every 64 iterations
+        stop = STOP  # SIGINT/SIGTERM: a request, seen at once (an attribute read)
+        n = 0
         try:
-            while n & 63 or ok():
+            while not stop.signum and (n & 63 or ok()):
                 n += 1
                 wait = sched.update(pc(), thread_cpu() if sched.needs_cpu_time else 0)
                 if wait != NO_WAIT:
