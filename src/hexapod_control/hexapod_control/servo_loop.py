@@ -16,6 +16,17 @@ returns. Its parts:
   their measured lengths, no direct kinematics needed) and its reset, around the control law
   (``computed_torque.ComputedTorqueController``).
 
+Resuming from a hold never steps: while the legs are held the reference goes on without the
+platform, so ``reset`` does not switch back at once. It asks for the reference to restart at the
+measured pose (``resume_pose``: the trajectory node re-bases on it) and the loop leaves the hold
+only when the reference it receives is at rest there (``RESUME_POSITION_TOLERANCE``,
+``RESUME_ANGLE_TOLERANCE``); the error is then ~0 and the law starts from rest. If that does not
+happen within ``resume_timeout_ns`` the hold stays, with the reason.
+
+Stamps: a measurement older than the newest one changes nothing (``hexapod_kinematics.stamps``
+rules are applied by the node); an estimate is answered only once the measurement it estimates
+has been seen (an estimate stamped ahead of every measurement is not the plant's tick).
+
 Like ros2_controllers' ``update(time, period)``, time is the inputs' stamps (integer ns); there is
 no clock here.
 """
@@ -23,6 +34,7 @@ no clock here.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections import OrderedDict
 
 import numpy as np
@@ -31,6 +43,12 @@ from hexapod_control.computed_torque import MODES, ComputedTorqueController
 
 BUFFER = 256
 """Inputs kept per kind while they wait to be joined."""
+RESUME_POSITION_TOLERANCE = 1e-4
+"""m: the reference must be this close to the measured pose to leave a hold."""
+RESUME_ANGLE_TOLERANCE = 1e-3
+"""rad: likewise for the orientation."""
+RESUME_REST_TOLERANCE = 1e-6
+"""m/s and rad/s: the reference must be at rest."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +74,8 @@ class TickJoin:
         self.latest_reference_ns = -1
         self.latest_estimate_ns = -1
         """The newest tick with both parts of its estimate."""
+        self.last_pose: tuple = (None, None)
+        """(p, R) of the pose estimate received last (kept when its tick is answered)."""
 
     def _put(self, buf: OrderedDict, stamp: int, value) -> None:
         buf[stamp] = value
@@ -64,6 +84,7 @@ class TickJoin:
 
     def add_pose(self, stamp: int, p: np.ndarray, R: np.ndarray) -> None:
         self._put(self.poses, stamp, (p, R))
+        self.last_pose = (p, R)
 
     def add_twist(self, stamp: int, twist: np.ndarray) -> None:
         self._put(self.twists, stamp, twist)
@@ -75,11 +96,15 @@ class TickJoin:
         self._put(self.references, stamp, reference)
         self.latest_reference_ns = max(self.latest_reference_ns, stamp)
 
-    def ready(self, after_ns: int):
-        """The newest complete estimate after ``after_ns`` with its references:
-        (stamp, (p, R), twist, (p_d, R_d, W_d, Ẇ_d)), the feed-forward already the interval's
-        mean; None while something it needs is missing."""
-        ready = [s for s in self.twists if s > after_ns and s in self.poses]
+    def ready(self, after_ns: int, upto_ns: int | None = None):
+        """The newest complete estimate after ``after_ns`` (and not after ``upto_ns``) with its
+        references: (stamp, (p, R), twist, (p_d, R_d, W_d, Ẇ_d)), the feed-forward already the
+        interval's mean; None while something it needs is missing."""
+        ready = [
+            s
+            for s in self.twists
+            if s > after_ns and s in self.poses and (upto_ns is None or s <= upto_ns)
+        ]
         if not ready:
             return None
         stamp = ready[-1]
@@ -101,8 +126,22 @@ class TickJoin:
         return self.references[older[-1]] if older else None
 
     def newest_pose(self) -> tuple:
-        """(p, R) of the newest pose estimate, (None, None) without one."""
-        return self.poses[next(reversed(self.poses))] if self.poses else (None, None)
+        """(p, R) of the newest pose estimate not yet answered, else of the one received last;
+        (None, None) without one."""
+        return self.poses[next(reversed(self.poses))] if self.poses else self.last_pose
+
+    def newest_reference(self):
+        """(p_d, R_d, W_d, Ẇ_d) of the newest reference, None without one."""
+        return self.references[next(reversed(self.references))] if self.references else None
+
+    def clear(self) -> None:
+        """Forget every input (the measurement stream restarted)."""
+        self.poses.clear()
+        self.twists.clear()
+        self.references.clear()
+        self.latest_reference_ns = -1
+        self.latest_estimate_ns = -1
+        self.last_pose = (None, None)
 
     def answered(self, stamp: int) -> None:
         """Tick ``stamp`` is answered: drop the estimates up to it and the references before it
@@ -146,6 +185,7 @@ class ServoLoop:
         estimate_timeout_ns: int,
         reference_timeout_ns: int,
         mode: str = 'computed_torque',
+        resume_timeout_ns: int = 1_000_000_000,
     ):
         if mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
@@ -157,6 +197,13 @@ class ServoLoop:
         self.started = False  # the first command has been sent
         self.last_answered_ns = -1
         self.measured: tuple | None = None  # (stamp, lengths, rates), the newest
+        self.newest_measurement_ns = -1
+        self.resume_timeout_ns = int(resume_timeout_ns)
+        self.resuming = ''  # the mode to resume once the reference is at the measured pose
+        self.resume_pose: tuple | None = None  # (p, R) the reference is asked to restart at
+        self._resume_deadline = 0
+        self.resumes = 0  # resumes asked for (each one a new re-base of the reference)
+        self.events: list[str] = []  # mode changes for the node to report
 
     # --- inputs ---------------------------------------------------------------------------
 
@@ -173,9 +220,17 @@ class ServoLoop:
 
     def measurement(self, stamp: int, lengths: np.ndarray, rates: np.ndarray) -> Command | None:
         """A measurement of the legs: the watchdog's clock, and the input of ``hold``."""
+        if stamp < self.newest_measurement_ns:
+            return None  # older than the newest: changes nothing
         self.measured = (stamp, lengths, rates)
+        early = stamp > self.newest_measurement_ns and self.join.latest_estimate_ns > (
+            self.newest_measurement_ns
+        )
+        self.newest_measurement_ns = stamp
         if stamp <= self.last_answered_ns or not (self.started or self.mode == 'hold'):
-            return None
+            return self._try_answer() if early else None
+        if self.mode == 'hold' and self.resuming and self._resume_due(stamp):
+            return self._try_answer()
         if self.mode != 'hold':
             j = self.join
             reason = self.watchdog.stale(stamp, j.latest_estimate_ns, j.latest_reference_ns)
@@ -183,7 +238,15 @@ class ServoLoop:
                 self.enter_hold(reason)
         if self.mode == 'hold':
             return self._answered(stamp, self.law.hold(lengths, rates), hold=True)
-        return None
+        return self._try_answer() if early else None
+
+    def restart(self) -> None:
+        """The measurement stream restarted (e.g. earlier stamps: a new plant run): forget the
+        joined inputs and wait for the first answer again."""
+        self.join.clear()
+        self.last_answered_ns = -1
+        self.newest_measurement_ns = -1
+        self.started = False
 
     # --- modes ----------------------------------------------------------------------------
 
@@ -191,21 +254,74 @@ class ServoLoop:
         """Hold the legs at the newest measured lengths (the watchdog's latched hold)."""
         self.mode = 'hold'
         self.hold_reason = reason
+        self.resuming = ''
         self.law.engage_hold(self.measured[1], *self.join.newest_pose())
+        self.events.append(f'hold: {reason}')
 
     def reset(self, configured_mode: str) -> tuple[bool, str]:
-        """Leave a hold once the inputs are fresh; ``configured_mode`` is the mode to go back to
-        (``computed_torque`` when the configured one is ``hold`` itself)."""
+        """Leave a hold once the inputs are fresh, without a step: ask for the reference to
+        restart at the measured pose (``resume_pose``) and resume when it has (module
+        docstring). ``configured_mode`` is the mode to go back to (``computed_torque`` when the
+        configured one is ``hold`` itself)."""
         if self.mode != 'hold':
             return True, f'not holding (mode {self.mode})'
         m, j = self.measured, self.join
         if m is None or self.watchdog.stale(m[0], j.latest_estimate_ns, j.latest_reference_ns):
-            return False, f'inputs still stale: {self.hold_reason}'
-        self.mode = 'computed_torque' if configured_mode == 'hold' else configured_mode
+            return False, f'inputs still stale: {self.hold_reason or "no measurement"}'
+        p, R = j.newest_pose()
+        if p is None:
+            return False, 'no pose estimate yet: cannot resume from the measured pose'
+        self.resuming = 'computed_torque' if configured_mode == 'hold' else configured_mode
+        self.resume_pose = (np.array(p, dtype=float), np.array(R, dtype=float))
+        self._resume_deadline = m[0] + self.resume_timeout_ns
+        self.resumes += 1
+        if self._reference_at(self.resume_pose):  # already there: resume at once
+            self._resume()
+            return True, f'resumed {self.mode}'
+        self.events.append('resuming: the reference is to restart at the measured pose')
+        x, y, z = self.resume_pose[0]
+        return True, (
+            f'resuming {self.resuming} once the reference restarts at the measured pose '
+            f'({x:.6f}, {y:.6f}, {z:.6f}) m'
+        )
+
+    def _reference_at(self, pose) -> bool:
+        """Is the newest reference at rest at ``pose`` (p, R)?"""
+        ref = self.join.newest_reference()
+        if ref is None:
+            return False
+        p_d, R_d, twist_d, _ = ref
+        if float(np.max(np.abs(twist_d))) > RESUME_REST_TOLERANCE:
+            return False
+        p, R = pose
+        if float(np.linalg.norm(np.asarray(p_d) - p)) > RESUME_POSITION_TOLERANCE:
+            return False
+        cos = 0.5 * (float(np.vdot(np.asarray(R_d), R)) - 1.0)
+        return math.acos(max(-1.0, min(1.0, cos))) <= RESUME_ANGLE_TOLERANCE
+
+    def _resume_due(self, stamp: int) -> bool:
+        """While resuming, at a measurement: leave the hold if the reference is at the measured
+        pose now (the newest estimate), give up after the timeout."""
+        p, R = self.join.newest_pose()
+        if p is not None and self._reference_at((p, R)):
+            self._resume()
+            return True
+        if stamp > self._resume_deadline:
+            self.resuming = ''
+            self.hold_reason = (
+                f'resume failed: the reference did not restart at the measured pose within '
+                f'{self.resume_timeout_ns * 1e-9:g} s (is the trajectory node running?)'
+            )
+            self.events.append(f'hold: {self.hold_reason}')
+        return False
+
+    def _resume(self) -> None:
+        self.mode = self.resuming
+        self.resuming = ''
         self.hold_reason = ''
         self.law.release_hold()
         self.law.reset_integral()
-        return True, f'resumed {self.mode}'
+        self.events.append(f'resumed {self.mode} from the measured pose')
 
     def set_mode(self, mode: str) -> None:
         """A new control law at run time (the ``controller.mode`` parameter)."""
@@ -217,6 +333,7 @@ class ServoLoop:
         else:
             self.law.release_hold()
             self.hold_reason = ''
+        self.resuming = ''
         self.mode = mode
 
     # --- answers --------------------------------------------------------------------------
@@ -224,7 +341,8 @@ class ServoLoop:
     def _try_answer(self) -> Command | None:
         if self.mode == 'hold':
             return None
-        joined = self.join.ready(self.last_answered_ns)
+        newest = self.newest_measurement_ns
+        joined = self.join.ready(self.last_answered_ns, newest if newest >= 0 else None)
         if joined is None:
             return None
         stamp, (p, R), twist, (p_d, R_d, twist_d, accel_d) = joined

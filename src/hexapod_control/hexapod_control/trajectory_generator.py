@@ -220,8 +220,9 @@ class CommandResult:
 
 @dataclasses.dataclass(frozen=True)
 class TrajectoryEvent:
-    """A status event: ``kind`` is 'accepted', 'rejected' or 'done'; ``command`` is 'pose',
-    'waypoints' or 'halt'; ``time`` the sim time (s); ``reason`` why (rejections) or a note."""
+    """A status event: ``kind`` is 'accepted', 'rejected', 'done' or 'interrupted'
+    (``restart_at``); ``command`` is 'pose', 'waypoints' or 'halt'; ``time`` the sim time (s);
+    ``reason`` why (rejections, interruptions) or a note."""
 
     time: float
     command_id: int
@@ -496,6 +497,29 @@ class TrajectoryGenerator:
     def halt(self, t: float) -> CommandResult:
         """Decelerate to rest within the acceleration and jerk limits, from the state at ``t``."""
         return self._run('halt', t, False, self._plan_halt, validate=False)
+
+    def restart_at(self, t: float, position, orientation, reason: str = '') -> int:
+        """Restart the reference at rest at (position (3,) m, orientation quaternion/matrix) from
+        ``t``: where the platform is after a hold, so that resuming does not step. The active
+        motion ends there (event 'interrupted' if it was still moving). Returns the active
+        command id it ended (0 if none). Raises ``CommandError`` for a bad pose or time."""
+        t = float(t)
+        if not math.isfinite(t) or t < self._time:
+            raise CommandError(f'restart at {t!r} s is before the last time seen {self._time!r} s')
+        p = _finite_vector(position, 3, 'position')
+        R = rotation_from(orientation)
+        ended = 0
+        if not self._done and self.is_moving(t):
+            ended = self._active_id
+            self._events.append(
+                TrajectoryEvent(t, self._active_id, self._active_kind, 'interrupted', reason)
+            )
+        self._path = HoldPath(p, R)
+        self._t0 = t
+        self._time = t
+        self._done = True
+        self._active_kind = 'hold'
+        return ended
 
     def _run(self, kind: str, t: Any, dry_run: bool, plan, validate: bool = True):
         if not dry_run:

@@ -120,7 +120,7 @@ def _command(client: Client, executor, publisher, msg, wait: bool, timeout: floa
     def verdict():
         for s in client.statuses[seen:]:
             kind = cv.status_values(s).get('kind')
-            if kind in ('accepted', 'rejected'):
+            if kind in ('accepted', 'rejected', 'superseded'):
                 return s
         return None
 
@@ -129,7 +129,7 @@ def _command(client: Client, executor, publisher, msg, wait: bool, timeout: floa
         return EXIT_TIMEOUT
     answer = verdict()
     _print_status(answer)
-    if cv.status_values(answer)['kind'] == 'rejected':
+    if cv.status_values(answer)['kind'] in ('rejected', 'superseded'):
         return EXIT_REJECTED
     if not wait:
         return EXIT_OK

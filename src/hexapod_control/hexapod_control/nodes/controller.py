@@ -4,7 +4,16 @@ Inputs, all stamped with plant ticks: ``platform/pose_estimate`` + ``platform/tw
 (dk_observer), ``platform/reference_safe`` (guard), ``legs/joint_states`` (plant; used by the
 watchdog and by ``hold``). Output: ``legs/effort_command`` (JointState effort, N), stamped with
 the measurement it answers, and ``controller/status``. ``controller/reset`` (std_srvs/Trigger)
-leaves a watchdog hold once the inputs are fresh.
+leaves a watchdog hold once the inputs are fresh, without a step: the status asks for the
+reference to restart at the measured pose (``resuming``, ``measured_position``,
+``measured_orientation``; the trajectory node re-bases on it) and the loop resumes when it has.
+Every change of mode is published on ``controller/status`` at once (the trajectory node and the
+guard report a hold from it).
+
+Inputs: measurements only from the plant (``ros.sources.SourceGate``) and in stamp order (older
+ones, or ones more than ``controller.max_stamp_gap`` ahead, change nothing;
+``hexapod_kinematics.stamps``); an estimate is answered only once its measurement has been seen;
+a reference stamped more than ``controller.max_stamp_gap`` ahead of the measurements is refused.
 
 A thin shell: which tick to answer with which inputs, the watchdog and the modes are
 ``servo_loop.ServoLoop``; the control law is ``computed_torque.ComputedTorqueController``; a
@@ -38,7 +47,10 @@ from hexapod_kinematics.ros.params import (
     declare_timing_mode,
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
+from hexapod_kinematics.ros.sources import SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
+from hexapod_kinematics.rotations import matrix_to_quaternion
+from hexapod_kinematics.stamps import AHEAD, OLD, REBASED, StampStream
 from hexapod_kinematics.tick_answers import TickAnswers
 
 
@@ -157,6 +169,15 @@ class ControllerNode(Node):
         self.status_period_ns = int(1e9 * declare(
             self, 'controller.status_period', 0.1, 'period of controller/status, s (sim)',
             0.0, 60.0))  # fmt: skip
+        max_gap_ns = int(1e9 * declare(
+            self, 'controller.max_stamp_gap', 1.0,
+            'a measurement or reference further ahead of the newest measurement is refused, s',
+            1e-6, 3600.0))  # fmt: skip
+        resume_timeout_ns = int(1e9 * declare(
+            self, 'controller.resume_timeout', 1.0,
+            'controller/reset: most sim time to wait for the reference at the measured pose, s',
+            0.0, 60.0))  # fmt: skip
+        self.stream = StampStream(max_gap_ns)
 
         self.loop = ServoLoop(
             self.law,
@@ -165,9 +186,13 @@ class ControllerNode(Node):
             estimate_timeout_ns,
             reference_timeout_ns,
             mode,
+            resume_timeout_ns,
         )
         self.answers = TickAnswers(depth=1)
-        self.counts = {'commands': 0, 'hold_commands': 0, 'rejected_inputs': 0, 'saturated': 0}
+        self.counts = {
+            'commands': 0, 'hold_commands': 0, 'rejected_inputs': 0, 'saturated': 0,
+            'foreign_refused': 0,
+        }  # fmt: skip
         self.last_status_ns = -(1 << 62)
         self.encoder = cdr.JointStateEncoder(LEG_NAMES, position=False, velocity=False)
         self.status = DiagnosticStatus()
@@ -182,7 +207,8 @@ class ControllerNode(Node):
             (JointState, 'legs/joint_states', self.on_joint_states),
         ):
             qos = self.reference_qos if topic == 'platform/reference_safe' else self.loop_qos
-            self.create_subscription(msg_type, topic, callback, qos, raw=True)
+            sub = self.create_subscription(msg_type, topic, callback, qos, raw=True)
+        self.gate = SourceGate(self, sub, JointState, expected=fqn(self.get_namespace(), 'plant'))
         self.create_service(Trigger, 'controller/reset', self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
 
@@ -193,6 +219,10 @@ class ControllerNode(Node):
             stamp, p, R, twist, accel = cv.reference_from_cdr(data)
         except cv.MessageError as exc:
             self._reject(f'reference: {exc}')
+            return
+        newest = self.loop.newest_measurement_ns
+        if newest >= 0 and stamp > newest + self.stream.max_gap_ns:
+            self._reject(f'reference {self.stream.reason(AHEAD, stamp)}')
             return
         self._send(self.loop.reference(stamp, (p, R, twist, accel)))
 
@@ -217,21 +247,46 @@ class ControllerNode(Node):
         self._send(self.loop.twist(stamp, twist))
 
     def on_joint_states(self, data: bytes) -> None:
+        if not self.gate.admit(data):
+            self.counts['foreign_refused'] += 1
+            self.log('warning', f'measurement refused: {self.gate.reason}')
+            return
         try:
             stamp, lengths, rates, _ = cv.legs_from_joint_state_cdr(data, require_velocity=True)
         except cv.MessageError as exc:
             self._reject(f'joint states: {exc}')
             return
+        stream = self.stream
+        verdict = stream.classify(stamp)
+        if verdict >= OLD:
+            self._reject(f'joint states: {stream.reason(verdict, stamp)}')
+            return
+        if verdict == REBASED:
+            self.get_logger().warning(
+                f'measurement stream moved from {stream.last} ns to {stamp} ns: following it'
+            )
+            self.loop.restart()
+            self.answers.clear()
+        stream.commit(stamp)
         again = self.answers.recall(stamp) if self.loop.mode == 'hold' else None
         if again is not None:
             self.pub.publish(again)  # a repeated tick: the same answer again
             return
-        reason = self.loop.hold_reason
         command = self.loop.measurement(stamp, lengths, rates)
-        if self.loop.hold_reason and self.loop.hold_reason != reason:
-            self.get_logger().error(f'watchdog: holding the legs: {self.loop.hold_reason}')
-            self._publish_status(stamp)
+        if self.loop.events:
+            self._report_events(stamp)
         self._send(command)
+
+    def _report_events(self, stamp: int) -> None:
+        """Mode changes (hold, resuming, resumed) go to the log and to controller/status at
+        once."""
+        for event in self.loop.events:
+            if event.startswith('hold'):
+                self.get_logger().error(f'watchdog: holding the legs: {event[6:]}')
+            else:
+                self.get_logger().info(event)
+        self.loop.events.clear()
+        self._publish_status(stamp)
 
     # --- output --------------------------------------------------------------------------------
 
@@ -255,12 +310,26 @@ class ControllerNode(Node):
         loop = self.loop
         level = 'ERROR' if loop.mode == 'hold' and loop.hold_reason else 'OK'
         message = f'hold: {loop.hold_reason}' if level == 'ERROR' else loop.mode
+        if loop.resuming:
+            level, message = (
+                'WARN',
+                f'hold: resuming {loop.resuming} once the reference is at the measured pose',
+            )
         e = self.law.error
         values = {
-            'stamp_ns': stamp, 'mode': loop.mode, 'saturated': self.law.saturated,
+            'stamp_ns': stamp, 'mode': loop.mode, 'hold_reason': loop.hold_reason,
+            'resuming': bool(loop.resuming), 'resume_id': loop.resumes,
+            'saturated': self.law.saturated,
             'position_error': float(np.linalg.norm(e[:3])),
             'orientation_error': float(np.linalg.norm(e[3:])), **self.counts,
         }  # fmt: skip
+        if loop.mode == 'hold':
+            pose = loop.resume_pose if loop.resuming else loop.join.newest_pose()
+            if pose[0] is not None:
+                values['measured_position'] = [float(x) for x in pose[0]]
+                values['measured_orientation'] = [float(x) for x in matrix_to_quaternion(pose[1])]
+        if self.gate.foreign:
+            values['foreign_publishers'] = self.gate.foreign_summary()
         cv.diagnostic_status('controller', level, message, values, out=self.status)
         self.status_pub.publish(self.status)
         self.last_status_ns = stamp
@@ -270,6 +339,9 @@ class ControllerNode(Node):
     def on_reset(self, _request, response):
         configured = self.get_parameter('controller.mode').value
         response.success, response.message = self.loop.reset(configured)
+        self.loop.events.clear()
+        self.get_logger().info(f'controller/reset: {response.message}')
+        self._publish_status(max(self.loop.newest_measurement_ns, 0))
         return response
 
     def on_parameters(self, params):
@@ -279,6 +351,8 @@ class ControllerNode(Node):
             if p.value not in MODES:
                 return SetParametersResult(successful=False, reason=f'mode must be one of {MODES}')
             self.loop.set_mode(p.value)
+            self.get_logger().info(f'controller.mode: {p.value}')
+            self._publish_status(max(self.loop.newest_measurement_ns, 0))
         return SetParametersResult(successful=True)
 
 

@@ -9,12 +9,34 @@ Commands: ``platform/target_pose`` (PoseStamped: a jerk-limited move), ``platfor
 (MultiDOFJointTrajectory: waypoints with time_from_start), ``trajectory/halt`` (std_srvs/Trigger:
 decelerate to rest), and an optional demo program (``trajectory.program``) issued at absolute sim
 times. Every command is validated (input, then the whole planned path through the guard, before
-any motion); ``trajectory/status`` says accepted / rejected with the reason / done. A command
-takes effect at the first tick not yet published; its header stamp, when non-zero, must not be
-older than the previous command's (time going backwards is rejected).
+any motion); ``trajectory/status`` says accepted / rejected with the reason / superseded / done /
+interrupted: every command that arrives gets one of accepted, rejected or superseded.
+
+Stamps (``hexapod_kinematics.stamps.command_start``): 0 starts at the first tick not yet
+published; a non-zero stamp is a start time on the graph clock, within
+``trajectory.stamp_ahead`` ahead and ``trajectory.stamp_behind`` behind it and not older than the
+previous command's; another clock (a client's wall clock is decades ahead) is rejected, saying so.
+
+Bursts: commands are queued by their callbacks and planned on the clock, after the tick's
+references are out, at most one every ``trajectory.command_period`` of sim time; a command
+overtaken by a newer one before it was planned is answered ``superseded`` (each new command
+preempts the previous one anyway), so a flood of commands costs one plan per period and the
+newest wins.
+
+Holds: while the controller holds (``controller/status``), the motion is halted (in the
+reference), the command it interrupted is reported (``interrupted``), and new commands are
+rejected with "held by controller: <reason>". When the controller resumes (``controller/reset``)
+it asks for the reference to restart at the measured pose: the reference restarts there at rest
+(no step) and an interrupted ``target_pose`` is planned again from there within the limits.
+
+``/clock`` is taken only from this namespace's plant (``ros.sources.SourceGate``): a plant of
+another graph on the same domain publishes it too.
 """
 
 from __future__ import annotations
+
+import json
+from collections import deque
 
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
@@ -25,6 +47,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from hexapod_control.ros import conversions as ccv
 from hexapod_control.trajectory_generator import (
+    CommandError,
     TrajectoryGenerator,
     TrajectoryInputError,
     TrajectoryLimits,
@@ -41,9 +64,19 @@ from hexapod_kinematics.ros.params import (
     declare_tick_period_ns,
     declare_timing_mode,
 )
-from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
+from hexapod_kinematics.ros.qos import (
+    COMMAND_QOS,
+    COMMAND_QUEUE_QOS,
+    LOOP_PUB_QOS,
+    loop_subscription_qos,
+)
+from hexapod_kinematics.ros.sources import SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
+from hexapod_kinematics.stamps import command_start
 from hexapod_kinematics.tick_answers import TickAnswers
+
+QUEUE = 1000
+"""Commands waiting for the clock (more are answered ``superseded`` at once)."""
 
 
 class TrajectoryNode(Node):
@@ -134,27 +167,64 @@ class TrajectoryNode(Node):
                 f'program {program}: {len(schedule.commands)} commands, ends at '
                 f'{schedule.end_time:.3f} s'
             )
+        self.stamp_ahead_ns = int(1e9 * declare(
+            self, 'trajectory.stamp_ahead', 10.0,
+            'a command stamped further ahead of the graph clock is rejected (another clock), s',
+            0.0, 1e6))  # fmt: skip
+        self.stamp_behind_ns = int(1e9 * declare(
+            self, 'trajectory.stamp_behind', 1.0,
+            'a command stamped further behind the graph clock is rejected (stale), s',
+            0.0, 1e6))  # fmt: skip
+        self.command_period_ns = int(1e9 * declare(
+            self, 'trajectory.command_period', 0.01,
+            'least sim time between two command plans (newer commands supersede queued ones), s',
+            0.0, 10.0))  # fmt: skip
         self.next_tick = None  # index of the next tick whose reference is not yet published
         self.last_command_stamp = 0
         self.writer = cv.PoseWriter()
         self.answers = TickAnswers(depth=3)  # the last ticks' references, by tick index
         self.last_clock_tick = -1
+        self.queue: deque = deque()  # (kind, msg, stamp_ns) waiting for the clock
+        self._command_stamp = None  # the header stamp of the command being planned
+        self.next_plan_ns = 0
+        self.targets: dict[int, tuple] = {}  # command id -> pose target (p, q), to resume it
+        self.internal: set[int] = set()  # ids of the node's own halts (their events not shown)
+        self.held_by = ''  # the controller's hold reason while it holds
+        self.resume_id = 0  # the controller's resume request handled last
+        self.interrupted: int = 0  # the command a hold interrupted
         self.status = DiagnosticStatus()
         self.pub = LoopPublisher(self, MultiDOFJointTrajectory, 'platform/reference', LOOP_PUB_QOS)
-        self.status_pub = self.create_publisher(DiagnosticStatus, 'trajectory/status', COMMAND_QOS)
-        self.create_subscription(Clock, '/clock', self.on_clock, self.loop_qos, raw=True)
+        self.status_pub = self.create_publisher(
+            DiagnosticStatus, 'trajectory/status', COMMAND_QUEUE_QOS
+        )
+        clock = self.create_subscription(Clock, '/clock', self.on_clock, self.loop_qos, raw=True)
+        ns = self.get_namespace()
+        self.clock_gate = SourceGate(
+            self, clock, Clock, expected=fqn(ns, 'plant'), namespace=ns.rstrip('/')
+        )
+        self.foreign_clocks = 0
         self.create_subscription(
-            PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QOS
+            PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QUEUE_QOS
         )
         self.create_subscription(
-            MultiDOFJointTrajectory, 'platform/trajectory', self.on_trajectory, COMMAND_QOS
+            MultiDOFJointTrajectory, 'platform/trajectory', self.on_trajectory, COMMAND_QUEUE_QOS
+        )
+        self.create_subscription(
+            DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS
         )
         self.create_service(Trigger, 'trajectory/halt', self.on_halt)
 
     # --- the tick -----------------------------------------------------------------------------
 
     def on_clock(self, data: bytes) -> None:
-        now_tick = cdr.read_clock(data) // self.period_ns
+        if not self.clock_gate.admit(data):
+            self._foreign_clock()
+            return
+        try:
+            now_tick = cdr.read_clock(data) // self.period_ns
+        except cdr.CdrError as exc:
+            self.get_logger().warning(f'malformed /clock ignored: {exc}')
+            return
         if self.next_tick is None:
             self.next_tick = now_tick
         elif now_tick <= self.last_clock_tick:  # a repeated tick (the plant's start handshake)
@@ -168,7 +238,20 @@ class TrajectoryNode(Node):
         while self.next_tick <= now_tick + 1:
             self._publish_tick(self.next_tick)
             self.next_tick += 1
+        if self.queue:
+            self._plan_queued()
         self._report_events()
+
+    def _foreign_clock(self) -> None:
+        gate = self.clock_gate
+        for event in gate.pop_events():
+            self.get_logger().info(event)
+        if len(gate.foreign) > self.foreign_clocks:
+            self.foreign_clocks = len(gate.foreign)
+            self.get_logger().error(
+                f'/clock {gate.reason}: another graph on this domain? Its clock is ignored here '
+                '(give it another namespace, or better another ROS_DOMAIN_ID)'
+            )
 
     def _publish_tick(self, k: int) -> None:
         t_ns = k * self.period_ns
@@ -184,56 +267,100 @@ class TrajectoryNode(Node):
         self.pub.publish(data)
         self.answers.remember(k, data)
 
-    def _command_time(self, stamp_ns: int) -> float | None:
-        """Commands start at the first tick not yet published (or later, if stamped later)."""
-        t_free = (self.next_tick if self.next_tick is not None else 0) * self.period_ns
-        if stamp_ns and stamp_ns < self.last_command_stamp:
-            return None
-        if stamp_ns:
-            self.last_command_stamp = stamp_ns
-        start = max(t_free, stamp_ns)
+    def _now_ns(self) -> int | None:
+        """The first tick not yet published, ns (None before the first /clock)."""
+        return None if self.next_tick is None else self.next_tick * self.period_ns
+
+    def _command_time(self, stamp_ns: int) -> float:
+        """A checked command starts at the first tick not yet published, or later if stamped
+        later."""
+        start = max(self._now_ns() or 0, stamp_ns)
         return max(start * 1e-9, self.generator.time)
 
     # --- commands -----------------------------------------------------------------------------
 
-    def _accepted_time(self, header, joint_names=None) -> float | None:
-        """The start time of a command with this header (and joint names), or None after
-        publishing why it is rejected (wrong frame or joints, time going backwards)."""
-        reason = None
+    def _check(self, header, joint_names=None) -> str:
+        """Why a command with this header (and joint names) is rejected ('' if it is not):
+        wrong frame or joints, a stamp off the graph clock (``stamps.command_start``), a hold."""
         if header.frame_id != cv.BASE_FRAME:
-            reason = f'frame_id must be {cv.BASE_FRAME!r}, got {header.frame_id!r}'
-        elif joint_names is not None and list(joint_names) != [cv.PLATFORM_JOINT]:
-            reason = f'joint_names must be [{cv.PLATFORM_JOINT!r}], got {list(joint_names)}'
-        t = None if reason else self._command_time(cv.stamp_to_ns(header.stamp))
-        if t is None:
-            reason = reason or 'time going backwards: stamp older than the previous command'
-            self._status('ERROR', 'rejected', reason)
-        return t
+            return f'frame_id must be {cv.BASE_FRAME!r}, got {header.frame_id!r}'
+        if joint_names is not None and list(joint_names) != [cv.PLATFORM_JOINT]:
+            return f'joint_names must be [{cv.PLATFORM_JOINT!r}], got {list(joint_names)}'
+        if self.held_by:
+            return self._held_message()
+        stamp = cv.stamp_to_ns(header.stamp)
+        _, why = command_start(
+            stamp, self._now_ns(), self.last_command_stamp, self.stamp_ahead_ns,
+            self.stamp_behind_ns,
+        )  # fmt: skip
+        if not why and stamp:
+            self.last_command_stamp = stamp
+        return why
+
+    def _held_message(self) -> str:
+        return f'held by controller: {self.held_by}; call controller/reset to resume'
 
     def on_target_pose(self, msg: PoseStamped) -> None:
-        t = self._accepted_time(msg.header)
-        if t is None:
-            return
-        q = msg.pose.orientation
-        p = msg.pose.position
-        self.generator.command_pose(t, [p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
-        self._report_events()
+        self._enqueue('pose', msg, self._check(msg.header))
 
     def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
-        t = self._accepted_time(msg.header, msg.joint_names)
-        if t is None:
+        self._enqueue('waypoints', msg, self._check(msg.header, msg.joint_names))
+
+    def _enqueue(self, kind: str, msg, why: str) -> None:
+        """Reject at once, or queue for the next clock (``_plan_queued``)."""
+        stamp = cv.stamp_to_ns(msg.header.stamp)
+        if why:
+            self._status('ERROR', 'rejected', why, stamp_ns=stamp)
             return
-        try:
-            waypoints = [ccv.waypoint_from_msg(pt) for pt in msg.points]
-        except ValueError as exc:
-            self._status('ERROR', 'rejected', f'bad waypoint: {exc}')
+        if len(self.queue) >= QUEUE:
+            _, _, old = self.queue.popleft()
+            self._superseded(old, f'more than {QUEUE} commands waiting')
+        self.queue.append((kind, msg, stamp))
+
+    def _superseded(
+        self, stamp: int, why: str = 'a newer command arrived before it started'
+    ) -> None:
+        self._status('WARN', 'superseded', f'not executed: {why}', stamp_ns=stamp)
+
+    def _plan_queued(self) -> None:
+        """The newest queued command is planned (at most one plan per ``command_period``); the
+        ones it overtook are answered ``superseded``."""
+        now = self._now_ns() or 0
+        if self.held_by:
+            while self.queue:
+                _, _, stamp = self.queue.popleft()
+                self._status('ERROR', 'rejected', self._held_message(), stamp_ns=stamp)
             return
-        self.generator.command_waypoints(t, waypoints)
-        self._report_events()
+        if now < self.next_plan_ns:
+            return
+        kind, msg, stamp = self.queue.pop()
+        while self.queue:
+            self._superseded(self.queue.popleft()[2])
+        self.next_plan_ns = now + self.command_period_ns
+        t = self._command_time(stamp)
+        self._command_stamp = stamp  # for its accepted / rejected status
+        if kind == 'pose':
+            q, p = msg.pose.orientation, msg.pose.position
+            target = ([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+            result = self.generator.command_pose(t, *target)
+            if result.accepted:
+                self.targets = {result.command_id: target}
+        else:
+            try:
+                waypoints = [ccv.waypoint_from_msg(pt) for pt in msg.points]
+            except ValueError as exc:
+                self._status('ERROR', 'rejected', f'bad waypoint: {exc}', stamp_ns=stamp)
+                return
+            result = self.generator.command_waypoints(t, waypoints)
+            if result.accepted:
+                self.targets = {}
 
     def on_halt(self, _request, response):
         t = self._command_time(0)
+        while self.queue:
+            self._superseded(self.queue.popleft()[2], 'trajectory/halt')
         result = self.generator.halt(t)
+        self.targets = {}
         self._report_events()
         response.success = result.accepted
         response.message = (
@@ -241,17 +368,94 @@ class TrajectoryNode(Node):
         )
         return response
 
+    # --- holds ---------------------------------------------------------------------------------
+
+    def on_controller_status(self, msg: DiagnosticStatus) -> None:
+        """The controller's mode: a hold halts the motion and blocks commands; a resume request
+        restarts the reference at the measured pose."""
+        values = cv.status_values(msg)
+        mode = values.get('mode', '')
+        if mode != 'hold':
+            if self.held_by:
+                self.held_by = ''
+                self._status('OK', 'resumed', f'controller resumed {mode}: commands accepted')
+            return
+        reason = values.get('hold_reason') or 'controller.mode is hold'
+        if not self.held_by:
+            self._enter_hold(reason)
+        elif reason != self.held_by:
+            self.held_by = reason
+        rid = int(values.get('resume_id', '0') or 0)
+        if values.get('resuming') == 'True' and rid != self.resume_id:
+            self.resume_id = rid
+            self._restart_at_measured(values)
+
+    def _enter_hold(self, reason: str) -> None:
+        self.held_by = reason
+        if self.runner is not None and not self.runner.finished:
+            self.get_logger().error(f'program aborted: held by controller: {reason}')
+            self.runner = None
+        now = self._now_ns()
+        t = self._command_time(0) if now is not None else self.generator.time
+        active = self.generator.active_command_id
+        moving = self.generator.is_moving(t)
+        if moving:
+            self.interrupted = active
+            result = self.generator.halt(t)  # the reference comes to rest within the limits
+            self.internal.add(result.command_id)
+        self._report_events()
+        note = f'; command {active} interrupted' if moving else ''
+        self._status('ERROR', 'held', f'held by controller: {reason}{note}')
+
+    def _restart_at_measured(self, values: dict) -> None:
+        """The controller resumes once the reference is at the measured pose: restart it there
+        at rest, then plan the interrupted target again from there."""
+        try:
+            p = json.loads(values['measured_position'])
+            q = json.loads(values['measured_orientation'])
+            t = self._command_time(0)
+            self.generator.restart_at(t, p, q, 'restarted at the measured pose')
+        except (KeyError, ValueError, TypeError, CommandError) as exc:
+            self._status('ERROR', 'rejected', f'cannot restart at the measured pose: {exc}')
+            return
+        self._report_events()
+        x, y, z = p
+        self._status(
+            'OK', 'restarted', f'reference restarted at the measured pose ({x:.6f}, {y:.6f}, '
+            f'{z:.6f}) m, at rest',
+        )  # fmt: skip
+        target = self.targets.get(self.interrupted)
+        self.interrupted = 0
+        if target is not None:  # the interrupted move goes on, from where the platform is
+            result = self.generator.command_pose(t, *target)
+            self.targets = {result.command_id: target} if result.accepted else {}
+            self._report_events()
+
     # --- status -------------------------------------------------------------------------------
 
     def _report_events(self) -> None:
         for event in self.generator.pop_events():
+            if event.command_id in self.internal:
+                if event.kind == 'done':
+                    self.internal.discard(event.command_id)
+                continue
             level = 'ERROR' if event.kind == 'rejected' else 'OK'
+            if event.kind == 'interrupted':
+                level = 'WARN'
             self._status(level, event.kind, event.reason or event.kind, event)
+        self._command_stamp = None
 
-    def _status(self, level: str, kind: str, message: str, event=None) -> None:
+    def _status(
+        self, level: str, kind: str, message: str, event=None, stamp_ns: int | None = None
+    ) -> None:
         values = {'kind': kind}
         if event is not None:
             values.update(time=event.time, command_id=event.command_id, command=event.command)
+            if event.kind in ('accepted', 'rejected') and stamp_ns is None:
+                stamp_ns = self._command_stamp
+        if stamp_ns is not None:
+            values['stamp_ns'] = stamp_ns
+        values['held_by'] = self.held_by
         values['motion_end_time'] = self.generator.motion_end_time
         values['moving'] = self.generator.is_moving()
         cv.diagnostic_status(

@@ -26,7 +26,10 @@ rotation of n_i during the brake) and the leg forces of the rigid-body model whi
 
 Other checks on references: input sanity (finite, proper rotation, time not running backwards)
 and continuity with the last passed reference (a pose jump beyond 1.5 × speed × Δt plus
-``jump_*_tolerance`` is a fault: passing it would be a jump in the output).
+``jump_*_tolerance`` is a fault: passing it would be a jump in the output). One jump is not a
+fault: to a reference at rest at the measured pose (within ``resume_*_tolerance``), which is how
+the reference restarts where the platform is after a controller hold (the platform did not
+follow the reference while its legs were held; joining it where it is moves nothing).
 
 Caveats: the brake starts at the last passed reference's own time stamp, so the first braking
 output continues that reference's motion over the gap to the current time (at a regular control
@@ -292,6 +295,29 @@ class RuntimeGuard:
             return f'reference jumps {math.degrees(dang):.3f} deg in {dt:.4g} s'
         return None
 
+    def _at_measured(self, p, R, W, measured) -> bool:
+        """Is the reference (p, R, W) at rest at the measured pose?"""
+        if measured is None:
+            return False
+        if isinstance(measured, PathSample):
+            mp, mR = measured.position, measured.rotation
+        else:
+            mp, mR = measured
+        try:
+            mp = np.asarray(mp, dtype=float).reshape(3)
+            mR = as_rotation(mR)
+        except (TypeError, ValueError):
+            return False
+        c = self.config
+        if (
+            float(np.linalg.norm(W[:3])) > c.resume_speed_tolerance
+            or float(np.linalg.norm(W[3:])) > c.resume_rate_tolerance
+        ):
+            return False
+        if float(np.linalg.norm(p - mp)) > c.resume_position_tolerance:
+            return False
+        return rotation_angle_between(mR, R) <= c.resume_angle_tolerance
+
     def _start_brake(self, t: float) -> None:
         last = self._last
         self._mode = BRAKING
@@ -401,6 +427,8 @@ class RuntimeGuard:
                 else:
                     f = None
                     jump = self._continuity(t, p, R, W) if self._mode == PASSING else None
+                    if jump is not None and self._at_measured(p, R, W, measured_pose):
+                        jump = None  # the reference restarts at rest where the platform is
                     if jump is not None:
                         f = Fault.input('reference', t, jump, source='continuity')
                         ref_reason = jump

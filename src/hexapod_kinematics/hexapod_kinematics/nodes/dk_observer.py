@@ -4,8 +4,15 @@ Event-driven on ``legs/joint_states``: each measurement is answered by ``platfor
 and ``platform/twist_estimate`` with the measurement's stamp. ``observer/status`` carries the
 iterations, residual, certified radius, assembly-mode sign and the reason of any failure; it is
 published at ``status_period`` (sim time) and at once on every change of verdict. A measurement
-with wrong joint names or sizes, NaN, a stamp older than the last one, or one that is stale
-against the node's clock gets a status and no pose; the node keeps running.
+with wrong joint names or sizes, NaN, or one that is stale against the node's clock gets a
+status and no pose; the node keeps running.
+
+Stamps (``hexapod_kinematics.stamps.StampStream``): a measurement older than the newest one
+solved, or more than ``observer.max_stamp_gap`` ahead of it, is rejected and changes nothing; a
+stream that really moved (the plant restarted) is followed again after a few consecutive such
+measurements. Source (``ros.sources.SourceGate``): measurements are taken from one publisher, the
+plant (the first publisher alone on the topic); another one's (``replay`` into a live graph, a
+test tool, a second graph) are refused and named on ``observer/status``.
 
 The readings are sensor values: with a calibrated preset (``geometry.leg_offsets``,
 ``geometry.sensor_gains``) they become leg lengths gain · reading + offset (rates: gain · rate)
@@ -36,7 +43,9 @@ from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import declare, declare_robot, declare_timing_mode
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
+from hexapod_kinematics.ros.sources import SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
+from hexapod_kinematics.stamps import AHEAD, OLD, REBASED, StampStream
 
 
 class DirectKinematicsObserver(Node):
@@ -99,11 +108,22 @@ class DirectKinematicsObserver(Node):
                 60.0,
             )
         )
+        max_gap = declare(
+            self,
+            'observer.max_stamp_gap',
+            1.0,
+            'a measurement further ahead of the newest one is rejected, s',
+            1e-6,
+            3600.0,
+        )
         g = self.preset.geometry
         self.sensor_model = None if g.identity_sensors else g
         self.lengths = np.zeros(6)
         self.rates = np.zeros(6)
         self._last = np.full(1, -1, dtype=np.int64)  # the last converged stamp (the kernel's)
+        self.stream = StampStream(round(max_gap * 1e9), cell=self._last)
+        self.max_gap_ns = self.stream.max_gap_ns
+        self.last_foreign_status_ns = -(1 << 62)
         self.log = ThrottledLog(self)
         self.last_status_ns = -(1 << 62)
         self.last_level = ''
@@ -119,7 +139,7 @@ class DirectKinematicsObserver(Node):
             self._observe = lk.observe
             self._observe_args = (
                 js.const, js.spans, js.stamp, js.offsets[0], js.offsets[1], self._last,
-                self.solver._buf, self.twist,
+                self.max_gap_ns, self.solver._buf, self.twist,
                 self._pose.view, self._pose.stamp, self._pose.offset,
                 self._twist.view, self._twist.stamp, self._twist.offset,
             )  # fmt: skip
@@ -128,11 +148,15 @@ class DirectKinematicsObserver(Node):
         self.pose_pub = LoopPublisher(self, PoseStamped, 'platform/pose_estimate', LOOP_PUB_QOS)
         self.twist_pub = LoopPublisher(self, TwistStamped, 'platform/twist_estimate', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'observer/status', COMMAND_QOS)
-        self.create_subscription(
+        sub = self.create_subscription(
             JointState, 'legs/joint_states', self.on_joint_states, self.loop_qos, raw=True
         )
+        self.gate = SourceGate(self, sub, JointState, expected=fqn(self.get_namespace(), 'plant'))
 
     def on_joint_states(self, data: bytes) -> None:
+        if not self.gate.admit(data):
+            self._foreign()
+            return
         if not self.clocked and self.sensor_model is None:  # the whole tick, one compiled call
             code, stamp = self._observe(lk.as_bytes_view(data), *self._observe_args)
             if code == CONVERGED:
@@ -140,10 +164,13 @@ class DirectKinematicsObserver(Node):
                 self.twist_pub.publish(bytes(self._twist.buf))
                 self._converged(stamp)
                 return
-            if code == lk.OUT_OF_ORDER:
-                self._fail(
-                    stamp, 'rejected', f'out-of-order stamp {stamp} ns < last {self.last_stamp} ns'
-                )
+            if code == lk.OUT_OF_ORDER or code == lk.AHEAD:
+                if self.stream.rejected(stamp) == REBASED:
+                    self._rebase(stamp)
+                    self.on_joint_states(data)
+                else:
+                    self._fail(stamp, 'rejected', self.stream.reason(
+                        OLD if code == lk.OUT_OF_ORDER else AHEAD, stamp))  # fmt: skip
                 return
             if code >= 0:  # the solve failed
                 self._fail(stamp, REASONS[code], f'direct kinematics failed: {REASONS[code]}')
@@ -161,10 +188,11 @@ class DirectKinematicsObserver(Node):
         except cv.MessageError as exc:
             self._fail(self.last_stamp, 'rejected', f'bad measurement: {exc}')
             return
-        if stamp < self.last_stamp:
-            self._fail(
-                stamp, 'rejected', f'out-of-order stamp {stamp} ns < last {self.last_stamp} ns'
-            )
+        verdict = self.stream.classify(stamp)
+        if verdict == REBASED:
+            self._rebase(stamp)
+        elif verdict >= OLD:
+            self._fail(stamp, 'rejected', self.stream.reason(verdict, stamp))
             return
         if self.stale_timeout_ns and self.clocked:
             now = self.get_clock().now().nanoseconds
@@ -197,7 +225,30 @@ class DirectKinematicsObserver(Node):
     def last_stamp(self, stamp: int) -> None:
         self._last[0] = stamp
 
+    def _rebase(self, stamp: int) -> None:
+        """The measurements moved on (the plant restarted, or stalled longer than the gap):
+        follow them from ``stamp``."""
+        self.get_logger().warning(
+            f'measurement stream moved from {self.last_stamp} ns to {stamp} ns: following it'
+        )
+        self.last_stamp = -1
+
+    def _foreign(self) -> None:
+        """A measurement from another publisher than the plant: refused, reported (at most
+        once per status period of the plant's stream)."""
+        self.window.foreign += 1
+        for event in self.gate.pop_events():
+            self.get_logger().info(event)
+        self.log('warning', f'measurement refused: {self.gate.reason}')
+        last = self.last_stamp
+        if last - self.last_foreign_status_ns >= self.status_period_ns or last < 0:
+            self.last_foreign_status_ns = last
+            self._publish_status(last, 'WARN', f'measurement refused: {self.gate.reason}',
+                                 reason='foreign')  # fmt: skip
+            self.last_level = 'FOREIGN'  # the next good solve reports OK again
+
     def _converged(self, stamp: int) -> None:
+        self.stream._run = 0
         self.window.add(self.solver)
         if self.last_level != 'OK' or stamp - self.last_status_ns >= self.status_period_ns:
             self._publish_status(stamp, 'OK', 'converged', self.solver)
@@ -211,7 +262,7 @@ class DirectKinematicsObserver(Node):
         w = self.window
         values = {
             'stamp_ns': stamp,
-            'converged': level == 'OK',
+            'converged': level != 'ERROR',
             'reason': reason,
             'iterations': result.out_iterations if result is not None else -1,
             'residual': result.out_residual if result is not None else math.nan,
@@ -222,6 +273,8 @@ class DirectKinematicsObserver(Node):
             'window_residual_max': w.residual_max,
             'window_certified_radius_min': w.radius_min,
             'failures': w.failures,
+            'foreign_refused': w.foreign,
+            'foreign_publishers': self.gate.foreign_summary(),
         }
         cv.diagnostic_status('dk_observer', level, message, values, out=self.status_msg)
         self.status_pub.publish(self.status_msg)
@@ -235,6 +288,7 @@ class _Window:
 
     def __init__(self):
         self.failures = 0
+        self.foreign = 0
         self.reset()
 
     def reset(self) -> None:

@@ -12,6 +12,11 @@ limits (no jump in the reference) and latches the fault; ``guard/reset`` (std_sr
 it only once the condition has cleared. ``guard/validate`` (PoseStamped in) answers "would a move
 to this pose from the current reference be accepted?" on ``guard/validation`` (DiagnosticStatus),
 without moving, like PI's ``VMO?``.
+
+A controller hold (``controller/status``) is reported on ``guard/state`` (``controller``, WARN)
+while it lasts: the platform does not follow the reference then. The reference that restarts
+at rest at the measured pose when the controller resumes passes the continuity check
+(``RuntimeGuard``).
 """
 
 from __future__ import annotations
@@ -99,6 +104,10 @@ class GuardNode(Node):
             PoseStamped, 'platform/pose_estimate', self.on_pose, self.loop_qos, raw=True
         )
         self.create_subscription(PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS)
+        self.controller_hold = ''  # the controller's hold, as its status says
+        self.create_subscription(
+            DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS
+        )
         self.create_service(Trigger, 'guard/reset', self.on_reset)
 
     def on_pose(self, data: bytes) -> None:
@@ -138,16 +147,29 @@ class GuardNode(Node):
                 self.passed += 1
             else:
                 self.substituted += 1
-        signature = (state.mode, state.latched, state.fault)
+        signature = (state.mode, state.latched, state.fault, self.controller_hold)
         if signature != self.last_signature or stamp - self.last_state_ns >= self.state_period_ns:
             if state.fault is not None and signature != self.last_signature:
                 self.get_logger().error(f'guard stop: {state.fault.message}')
             self._publish_state(stamp, state)
             self.last_signature = signature
 
+    def on_controller_status(self, msg: DiagnosticStatus) -> None:
+        values = cv.status_values(msg)
+        hold = ''
+        if values.get('mode') == 'hold':
+            hold = msg.message or 'hold'
+        if hold != self.controller_hold:
+            self.controller_hold = hold
+            if hold:
+                self.get_logger().warning(f'controller holds the legs ({hold})')
+
     def _publish_state(self, stamp: int, state) -> None:
         level = 'ERROR' if state.latched else ('WARN' if state.warnings else 'OK')
         message = state.fault.message if state.fault is not None else state.mode
+        if self.controller_hold:
+            level = 'WARN' if level == 'OK' else level
+            message = f'{message}; controller {self.controller_hold}: the platform does not follow'
         summary = cv.diagnostic_status(
             'guard',
             level,
@@ -162,6 +184,7 @@ class GuardNode(Node):
                 'output_ok': state.output_ok,
                 'passed': self.passed,
                 'substituted': self.substituted,
+                'controller': self.controller_hold,
             },
         )
         statuses = [summary]

@@ -23,20 +23,23 @@ NON_FINITE = -11
 OUT_OF_ORDER = -12
 NOT_UNIT = -13
 OUTSIDE = -14
+AHEAD = -15
 
 
 @njit(cache=True, error_model='numpy')
 def observe(
-    data, const, spans, stamp_at, at_rho, at_rate, last, dk, twist,
+    data, const, spans, stamp_at, at_rho, at_rate, last, max_gap, dk, twist,
     pose, pose_stamp_at, pose_at, twist_out, twist_stamp_at, twist_at,
 ):  # fmt: skip  # pragma: no cover - compiled
     """The observer's tick: a JointState (leg lengths and rates) → the direct kinematics (warm
     started in ``dk``, the ``DirectKinematics`` buffer) → the pose and twist messages.
 
-    ``last`` (1,) int64: the stamp of the last converged measurement, updated here.
+    ``last`` (1,) int64: the stamp of the last converged measurement, updated here (the
+    ``stamps.StampStream`` cell); ``max_gap``: ns a stamp may be ahead of it.
     Returns (code, stamp): ``dk_compiled.CONVERGED`` (both messages written), another
     ``dk_compiled.REASONS`` index (the solve failed), a negative ``dk_compiled`` input code, or
-    ``LAYOUT``, ``NON_FINITE``, ``OUT_OF_ORDER`` (older than ``last``: nothing solved).
+    ``LAYOUT``, ``NON_FINITE``, ``OUT_OF_ORDER`` (older than ``last``), ``AHEAD`` (more than
+    ``max_gap`` after it): nothing solved.
     """
     if not ck.matches(data, const, spans):
         return LAYOUT, 0
@@ -47,6 +50,8 @@ def observe(
     stamp = ck.read_stamp(data, stamp_at)
     if stamp < last[0]:
         return OUT_OF_ORDER, stamp
+    if last[0] >= 0 and stamp > last[0] + max_gap:
+        return AHEAD, stamp
     code = dk_solve(dk, rho)
     if code != CONVERGED:
         return code, stamp

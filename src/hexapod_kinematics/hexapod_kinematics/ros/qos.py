@@ -58,6 +58,14 @@ COMMAND_QOS = QoSProfile(
     reliability=ReliabilityPolicy.RELIABLE,
     durability=DurabilityPolicy.VOLATILE,
 )
+# Commands in, their statuses out (trajectory): deep enough that a burst of commands, and the
+# status of each, is not lost while the node plans (every command gets a status).
+COMMAND_QUEUE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
 # Latched state (guard/state): a late joiner gets the last verdict.
 LATCHED_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,

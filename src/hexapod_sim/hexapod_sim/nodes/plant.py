@@ -25,6 +25,13 @@ only ``plant/reset`` (std_srvs/Trigger) clears; time goes on meanwhile. A comman
 names/sizes, NaN, or a stamp that is no tick is rejected with a diagnostic and the previous
 command is held.
 
+Who may command it (``hexapod_kinematics.ros.sources.SourceGate``): the plant answers only the
+controller it closed the loop with (the publisher of its commands, by DDS publisher GID; a
+restart of that node takes its place). Any other publisher on ``legs/effort_command`` is
+refused, counted and named on ``/diagnostics`` (WARN), and never releases the brake. Another
+``/clock`` publisher (a second plant: another graph on this domain) is named there too, ERROR if
+it is in this namespace.
+
 Recording (``recording.enabled``): every topic of the namespace plus ``/clock`` and
 ``/diagnostics`` into ``runs/<stamp>.mcap`` (``hexapod_sim.ros.recorder``); the plant's own
 streams are handed to the recorder without a DDS round trip. Finalised on SIGINT/SIGTERM and at
@@ -63,6 +70,7 @@ from hexapod_kinematics.ros.params import (
     declare_timing_mode,
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
+from hexapod_kinematics.ros.sources import SourceGate, fqn, publishers_by_gid
 from hexapod_kinematics.ros.tap import LoopPublisher, loop_publishers
 from hexapod_sim.plant import PlantSimulator
 from hexapod_sim.ros.markers import MarkerBuilder
@@ -85,6 +93,8 @@ RECORD_DEPTH = 2000
 them (every tick; forced after ``TimingConfig.record_max_lag`` ticks), so 2 s of a 1 kHz
 topic."""
 RECORD_CHUNK_SIZE = 256 * 1024
+FOREIGN_RECENT_NS = 2_000_000_000
+"""Wall ns: a publisher refused this recently is named in the /diagnostics message."""
 RECORD_DRAIN_NS = 5_000_000
 """Wall ns between drains of the recorder's DDS subscriptions (an empty take costs ~1 µs a
 topic, and most of them are statuses at a few Hz)."""
@@ -146,9 +156,15 @@ class PlantNode(Node):
             float(preset.limits.get('leg_radius', 0.01)),
             float(np.min(preset.geometry.leg_length_min)) * 0.5,
         )
-        self.create_subscription(
+        sub = self.create_subscription(
             JointState, 'legs/effort_command', self.on_command, self.loop_qos, raw=True
         )
+        self.gate = SourceGate(
+            self, sub, JointState, expected=fqn(self.get_namespace(), 'controller')
+        )
+        self.foreign_reported = 0  # foreign publishers already reported at once
+        self.other_clocks = ''  # other /clock publishers (another graph on this domain)
+        self.second_plant = False  # one of them is a plant of this name in this namespace
         self.create_service(Trigger, 'plant/reset', self.on_reset)
 
         self.recorder = None
@@ -266,7 +282,29 @@ class PlantNode(Node):
         t_ns = self.sim_time_ns
         if t_ns >= self.next_diag_ns:
             self.next_diag_ns = t_ns + self.outputs.diagnostics_period_ns
+            self._check_clocks()
             self._send(self.diag_pub, cv.diagnostic_array(t_ns, [self._status(t_ns)]))
+
+    def _check_clocks(self) -> None:
+        """Another /clock publisher means another graph on this domain: its plant's clock
+        reaches every node here (they take only this plant's). Named in /diagnostics."""
+        if self.count_publishers('/clock') <= 1:
+            self.other_clocks = ''
+            self.second_plant = False
+            return
+        me = fqn(self.get_namespace(), self.get_name())
+        names = sorted(n for n in publishers_by_gid(self, '/clock').values())
+        others = list(names)
+        if me in others:
+            others.remove(me)  # this plant's own publisher (once)
+        self.second_plant = me in others
+        text = ', '.join(others)
+        if text and text != self.other_clocks:
+            self.get_logger().error(
+                f'other /clock publishers on this domain: {text} (another graph: give it another '
+                'namespace, or better another ROS_DOMAIN_ID)'
+            )
+        self.other_clocks = text
 
     def recorder_ready(self, waited_ns: int) -> bool:
         """With recording on, the loop starts only once the recorder has subscribed to every
@@ -331,6 +369,9 @@ class PlantNode(Node):
 
     def on_command(self, data: bytes) -> None:
         t_rcv = pc()
+        if not self.gate.admit(data):
+            self._foreign_command()
+            return
         try:
             stamp, _, _, effort = cv.legs_from_joint_state_cdr(
                 data, require_position=False, require_effort=True
@@ -343,7 +384,10 @@ class PlantNode(Node):
             self._reject(f'command stamp {stamp} ns is not on a tick')
             return
         if k > self.k_pub:
-            self._reject(f'command for tick {k} from the future (last published {self.k_pub})')
+            self._reject(
+                f'command for tick {k} from the future (last published {self.k_pub}): it answers '
+                f'a measurement this plant has not sent{self._other_measurements()}'
+            )
             return
         if k > self.command_tick:
             self.command[:] = effort
@@ -358,6 +402,30 @@ class PlantNode(Node):
         self.rejected += 1
         self.last_rejection = reason
         self.log('warning', f'{reason}; holding the previous command')
+
+    def _other_measurements(self) -> str:
+        """Who else publishes legs/joint_states (a command for a tick not yet published
+        answers someone else's measurement)."""
+        me = fqn(self.get_namespace(), self.get_name())
+        others = sorted(n for n in publishers_by_gid(self, self.js_pub.topic).values() if n != me)
+        return f' (legs/joint_states also published by {", ".join(others)})' if others else ''
+
+    def _foreign_command(self) -> None:
+        """A command from another publisher than the controller of this loop: refused (the
+        held command, and the brake if commands stop, stay as they are) and reported: at once
+        for a publisher not reported before, then in every /diagnostics."""
+        gate = self.gate
+        for event in gate.pop_events():
+            self.get_logger().info(event)
+        self.log('warning', f'command refused: {gate.reason}')
+        if len(gate.foreign) > self.foreign_reported:
+            self.foreign_reported = len(gate.foreign)
+            self.get_logger().error(
+                f'another publisher on legs/effort_command: {gate.reason}; its commands are '
+                'refused'
+            )
+            t_ns = self.sim_time_ns
+            self._send(self.diag_pub, cv.diagnostic_array(t_ns, [self._status(t_ns)]))
 
     # --- the loop ---------------------------------------------------------------------------
 
@@ -402,6 +470,13 @@ class PlantNode(Node):
         message = f'{self.mode}: {total.ticks} ticks, {total.misses} misses'
         if self.sim.brake_engaged:
             level, message = 'WARN', 'brake engaged: no commands'
+        recent = self.gate.foreign_summary(within_ns=FOREIGN_RECENT_NS)
+        if recent:
+            level = 'WARN' if level == 'OK' else level
+            message = f'{message}; commands refused from {recent}'
+        if self.other_clocks:
+            level = 'ERROR' if self.second_plant else ('WARN' if level == 'OK' else level)
+            message = f'{message}; other /clock publishers: {self.other_clocks}'
         out_of_range = self.sim.leg_lengths_out_of_range()
         if np.any(out_of_range):
             level, message = 'ERROR', f'legs out of stroke: {np.nonzero(out_of_range)[0] + 1}'
@@ -435,6 +510,11 @@ class PlantNode(Node):
                 'closure_error': self.sim.closure_error(),
                 'rejected_commands': self.rejected,
                 'last_rejection': self.last_rejection,
+                'commanded_by': self.gate.resolve(),
+                'foreign_commands': self.gate.refused,
+                'second_plant': self.second_plant,
+                'foreign_publishers': self.gate.foreign_summary(),
+                'other_clocks': self.other_clocks,
                 **self.realtime.as_values(),
             },
         )
@@ -457,6 +537,7 @@ class PlantNode(Node):
                 rate_hz=1e9 / self.period_ns,
                 sim_time_s=t_ns * 1e-9,
                 rejected_commands=self.rejected,
+                foreign_commands=self.gate.refused,
                 brake_engagements=self.brake_engagements,
                 fault=self.fault,
             )
@@ -482,6 +563,7 @@ class PlantNode(Node):
         if self.recorder is not None:
             self.recorder.close()
             self.get_logger().info(f'log finalised: {self.log_path}')
+        self.gate.close()
         if self.recorder_node is not None:
             try:
                 self.recorder_node.destroy_node()
