@@ -30,6 +30,9 @@
     observer.certify: true            # Kantorovich radius in observer/status
     observer.stale_timeout: 0.1       # s behind /clock (needs use_sim_time); then rejected
     observer.status_period: 0.05      # s (sim); and at once on every failure
+    observer.max_stamp_gap: 10.0      # s: a measurement further ahead of the newest one solved is
+                                      # rejected (older ones too); 3 in a row that form a stream
+                                      # are followed (the plant restarted)
 
     # --- ik ------------------------------------------------------------------------------------
     ik.status_period: 0.5             # s (sim)
@@ -41,6 +44,11 @@
     # --- trajectory ----------------------------------------------------------------------------
     trajectory.program: ''            # e.g. demo_program.yaml: steps at absolute sim times
     trajectory.validate: true         # every command verified by the guard over its whole path
+    trajectory.stamp_ahead: 10.0      # s: a command stamped further ahead of the graph clock is
+                                      # rejected (another clock: a wall clock is decades ahead)
+    trajectory.stamp_behind: 1.0      # s: ... or further behind it (stale); stamp 0 = now
+    trajectory.command_period: 0.01   # s (sim), realtime: at most one plan per period, the newest
+                                      # command; those it overtook are answered 'superseded'
     # per-axis limits default to the preset's motion section (m/s, m/s^2, m/s^3; rad/...):
     # trajectory.velocity_max, trajectory.acceleration_max, trajectory.jerk_max (6 floats each)
 
@@ -52,6 +60,9 @@
     controller.hold_bandwidth: 10.0   # Hz, the leg hold of the watchdog and of hold mode
     controller.estimate_timeout: 0.01 # s (sim); an older estimate -> hold
     controller.reference_timeout: 0.05 # s (sim); an older reference -> hold
+    controller.max_stamp_gap: 10.0    # s: a measurement or reference further ahead is refused
+    controller.resume_timeout: 1.0    # s (sim): controller/reset waits this long for the reference
+                                      # to restart at the measured pose, else stays held
     # controller.wait_for_reference: auto   # wait for the tick's reference in lockstep
     # model.payload_mass, model.payload_com: the controller's own payload estimate (kg, m)
 

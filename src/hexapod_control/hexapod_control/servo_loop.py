@@ -49,6 +49,9 @@ RESUME_ANGLE_TOLERANCE = 1e-3
 """rad: likewise for the orientation."""
 RESUME_REST_TOLERANCE = 1e-6
 """m/s and rad/s: the reference must be at rest."""
+RESUME_LEG_RATE = 1e-4
+"""m/s: ``reset`` resumes only once every leg is at rest (a hold engaged during a move settles
+first), so the pose the reference restarts at is still where the platform is when it resumes."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -268,6 +271,12 @@ class ServoLoop:
         m, j = self.measured, self.join
         if m is None or self.watchdog.stale(m[0], j.latest_estimate_ns, j.latest_reference_ns):
             return False, f'inputs still stale: {self.hold_reason or "no measurement"}'
+        rate = float(np.max(np.abs(m[2])))
+        if rate > RESUME_LEG_RATE:
+            return False, (
+                f'the platform is still moving (leg rate {rate * 1e3:.3f} mm/s): reset again '
+                'once it is at rest'
+            )
         p, R = j.newest_pose()
         if p is None:
             return False, 'no pose estimate yet: cannot resume from the measured pose'

@@ -498,6 +498,18 @@ class TrajectoryGenerator:
         """Decelerate to rest within the acceleration and jerk limits, from the state at ``t``."""
         return self._run('halt', t, False, self._plan_halt, validate=False)
 
+    @staticmethod
+    def check_pose(position, orientation) -> str:
+        """Why a pose target is malformed (NaN/Inf, sizes, a non-unit quaternion or a non-
+        orthonormal matrix), '' if it is not: the input checks of ``command_pose``, without
+        planning."""
+        try:
+            _finite_vector(position, 3, 'position')
+            rotation_from(orientation)
+        except CommandError as exc:
+            return str(exc)
+        return ''
+
     def restart_at(self, t: float, position, orientation, reason: str = '') -> int:
         """Restart the reference at rest at (position (3,) m, orientation quaternion/matrix) from
         ``t``: where the platform is after a hold, so that resuming does not step. The active

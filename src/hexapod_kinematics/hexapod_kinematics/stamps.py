@@ -16,8 +16,10 @@ plant overslept. A stamp older than the newest accepted one is out of order; one
 of it than ``max_gap`` is far from the stream: both are rejected and change nothing, so one bad
 message cannot poison the state (the newest stamp) against the good ones that follow. A stream
 that really moved (the plant restarted, or stalled longer than ``max_gap``) is followed again
-after ``rebase_after`` consecutive rejected stamps that form a stream of their own, so a node
-recovers by itself. The check is two integer comparisons on the fast path.
+after ``rebase_after`` (3) consecutive rejected stamps that form a stream of their own, so a
+node recovers by itself. ``max_gap`` must exceed the longest stall of a realtime plant (it does
+not publish the ticks it overslept): the nodes use 10 s. The check is two integer comparisons
+on the fast path.
 """
 
 from __future__ import annotations
@@ -92,7 +94,7 @@ class StampStream:
 
     __slots__ = ('_run', '_run_last', 'cell', 'max_gap_ns', 'rebase_after')
 
-    def __init__(self, max_gap_ns: int, rebase_after: int = 5, cell: np.ndarray | None = None):
+    def __init__(self, max_gap_ns: int, rebase_after: int = 3, cell: np.ndarray | None = None):
         if max_gap_ns <= 0:
             raise ValueError(f'max_gap_ns must be > 0, got {max_gap_ns}')
         if rebase_after < 1:

@@ -170,7 +170,7 @@ class ControllerNode(Node):
             self, 'controller.status_period', 0.1, 'period of controller/status, s (sim)',
             0.0, 60.0))  # fmt: skip
         max_gap_ns = int(1e9 * declare(
-            self, 'controller.max_stamp_gap', 1.0,
+            self, 'controller.max_stamp_gap', 10.0,
             'a measurement or reference further ahead of the newest measurement is refused, s',
             1e-6, 3600.0))  # fmt: skip
         resume_timeout_ns = int(1e9 * declare(
@@ -239,6 +239,9 @@ class ControllerNode(Node):
             stamp, _, twist = cv.twist_from_cdr(data)
         except cv.MessageError as exc:
             self._reject(f'twist estimate: {exc}')
+            return
+        if self.loop.mode == 'hold':  # the measurement was answered; the estimate shows the
+            self.loop.twist(stamp, twist)  # observer alive (the watchdog, controller/reset)
             return
         again = self.answers.recall(stamp)
         if again is not None:  # a repeated tick (the plant's start handshake): the same answer

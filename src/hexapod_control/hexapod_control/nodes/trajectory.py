@@ -17,17 +17,20 @@ published; a non-zero stamp is a start time on the graph clock, within
 ``trajectory.stamp_ahead`` ahead and ``trajectory.stamp_behind`` behind it and not older than the
 previous command's; another clock (a client's wall clock is decades ahead) is rejected, saying so.
 
-Bursts: commands are queued by their callbacks and planned on the clock, after the tick's
-references are out, at most one every ``trajectory.command_period`` of sim time; a command
-overtaken by a newer one before it was planned is answered ``superseded`` (each new command
-preempts the previous one anyway), so a flood of commands costs one plan per period and the
-newest wins.
+Bursts: commands are checked (header, stamp, values) in their callbacks. In lockstep (no
+deadline) each is then planned and validated there, in turn: each gets its verdict. In realtime
+they are queued and planned on the clock, after the tick's references are out, at most one plan
+per ``trajectory.command_period`` of sim time (and after a plan that took d, not before 5 d), the
+newest: those it overtook in the queue are answered ``superseded`` (each new command preempts
+the previous one anyway), so a flood of commands costs at most a fifth of the loop's time and
+the newest wins.
 
 Holds: while the controller holds (``controller/status``), the motion is halted (in the
 reference), the command it interrupted is reported (``interrupted``), and new commands are
 rejected with "held by controller: <reason>". When the controller resumes (``controller/reset``)
 it asks for the reference to restart at the measured pose: the reference restarts there at rest
-(no step) and an interrupted ``target_pose`` is planned again from there within the limits.
+(no step), the controller resumes on it, and then an interrupted ``target_pose`` is planned
+again from there within the limits.
 
 ``/clock`` is taken only from this namespace's plant (``ros.sources.SourceGate``): a plant of
 another graph on the same domain publishes it too.
@@ -36,8 +39,10 @@ another graph on the same domain publishes it too.
 from __future__ import annotations
 
 import json
+import time
 from collections import deque
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -51,6 +56,7 @@ from hexapod_control.trajectory_generator import (
     TrajectoryGenerator,
     TrajectoryInputError,
     TrajectoryLimits,
+    Waypoint,
 )
 from hexapod_control.trajectory_program import ProgramRunner, compile_program, load_program
 from hexapod_kinematics.geometry import find_config_file
@@ -77,6 +83,9 @@ from hexapod_kinematics.tick_answers import TickAnswers
 
 QUEUE = 1000
 """Commands waiting for the clock (more are answered ``superseded`` at once)."""
+PLAN_SHARE = 5
+"""Realtime: after a plan that took d (wall), the next one waits at least PLAN_SHARE · d (sim), so
+planning a flood of commands takes at most 1/PLAN_SHARE of the loop's time."""
 
 
 class TrajectoryNode(Node):
@@ -143,6 +152,8 @@ class TrajectoryNode(Node):
                 1000000,
             ),
         )
+        if self.validator is not None:
+            self._warm_up(g.home_position, g.home_rotation)
         self.runner = None
         program = declare(
             self,
@@ -177,14 +188,14 @@ class TrajectoryNode(Node):
             0.0, 1e6))  # fmt: skip
         self.command_period_ns = int(1e9 * declare(
             self, 'trajectory.command_period', 0.01,
-            'least sim time between two command plans (newer commands supersede queued ones), s',
+            'realtime: least sim time between two plans (newer commands supersede queued ones), s',
             0.0, 10.0))  # fmt: skip
         self.next_tick = None  # index of the next tick whose reference is not yet published
         self.last_command_stamp = 0
         self.writer = cv.PoseWriter()
         self.answers = TickAnswers(depth=3)  # the last ticks' references, by tick index
         self.last_clock_tick = -1
-        self.queue: deque = deque()  # (kind, msg, stamp_ns) waiting for the clock
+        self.queue: deque = deque()  # (kind, target or waypoints, stamp_ns) for the clock
         self._command_stamp = None  # the header stamp of the command being planned
         self.next_plan_ns = 0
         self.targets: dict[int, tuple] = {}  # command id -> pose target (p, q), to resume it
@@ -192,6 +203,7 @@ class TrajectoryNode(Node):
         self.held_by = ''  # the controller's hold reason while it holds
         self.resume_id = 0  # the controller's resume request handled last
         self.interrupted: int = 0  # the command a hold interrupted
+        self.resume_target = None  # its pose target, planned again once the controller resumes
         self.status = DiagnosticStatus()
         self.pub = LoopPublisher(self, MultiDOFJointTrajectory, 'platform/reference', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(
@@ -213,6 +225,16 @@ class TrajectoryNode(Node):
             DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS
         )
         self.create_service(Trigger, 'trajectory/halt', self.on_halt)
+
+    def _warm_up(self, p0, R0) -> None:
+        """Plan and validate a move and a waypoint path once, as dry runs, before the loop runs:
+        the first validation in a process loads the guard's compiled kernels (~1.3 s here), and
+        in the loop that stall held the controller (stale reference) at the first command."""
+        near = np.asarray(p0, float) + np.array([1e-4, 0.0, 0.0])
+        self.generator.command_pose(0.0, near, R0, dry_run=True)
+        self.generator.command_waypoints(
+            0.0, [Waypoint(0.1, near, R0), Waypoint(0.2, np.asarray(p0, float), R0)], dry_run=True
+        )
 
     # --- the tick -----------------------------------------------------------------------------
 
@@ -301,21 +323,38 @@ class TrajectoryNode(Node):
         return f'held by controller: {self.held_by}; call controller/reset to resume'
 
     def on_target_pose(self, msg: PoseStamped) -> None:
-        self._enqueue('pose', msg, self._check(msg.header))
+        why = self._check(msg.header)
+        if not why:
+            q, p = msg.pose.orientation, msg.pose.position
+            target = ([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
+            why = self.generator.check_pose(*target)
+        self._enqueue('pose', target if not why else None, msg.header, why)
 
     def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
-        self._enqueue('waypoints', msg, self._check(msg.header, msg.joint_names))
+        why = self._check(msg.header, msg.joint_names)
+        waypoints = None
+        if not why:
+            try:
+                waypoints = [ccv.waypoint_from_msg(pt) for pt in msg.points]
+            except ValueError as exc:
+                why = f'bad waypoint: {exc}'
+        self._enqueue('waypoints', waypoints, msg.header, why)
 
-    def _enqueue(self, kind: str, msg, why: str) -> None:
-        """Reject at once, or queue for the next clock (``_plan_queued``)."""
-        stamp = cv.stamp_to_ns(msg.header.stamp)
+    def _enqueue(self, kind: str, command, header, why: str) -> None:
+        """Reject at once (header, stamp, input checks: cheap), or queue for the next clock,
+        where planning and validation happen (``_plan_queued``)."""
+        stamp = cv.stamp_to_ns(header.stamp)
         if why:
             self._status('ERROR', 'rejected', why, stamp_ns=stamp)
+            return
+        if not self.realtime:  # lockstep has no deadline: plan it now, in order
+            self._plan(kind, command, stamp)
+            self._report_events()
             return
         if len(self.queue) >= QUEUE:
             _, _, old = self.queue.popleft()
             self._superseded(old, f'more than {QUEUE} commands waiting')
-        self.queue.append((kind, msg, stamp))
+        self.queue.append((kind, command, stamp))
 
     def _superseded(
         self, stamp: int, why: str = 'a newer command arrived before it started'
@@ -323,8 +362,9 @@ class TrajectoryNode(Node):
         self._status('WARN', 'superseded', f'not executed: {why}', stamp_ns=stamp)
 
     def _plan_queued(self) -> None:
-        """The newest queued command is planned (at most one plan per ``command_period``); the
-        ones it overtook are answered ``superseded``."""
+        """Realtime: plan the newest queued command, at most one plan per ``command_period``;
+        the ones it overtook are answered ``superseded`` (each would have been preempted at once
+        anyway)."""
         now = self._now_ns() or 0
         if self.held_by:
             while self.queue:
@@ -333,25 +373,24 @@ class TrajectoryNode(Node):
             return
         if now < self.next_plan_ns:
             return
-        kind, msg, stamp = self.queue.pop()
+        newest = self.queue.pop()
         while self.queue:
             self._superseded(self.queue.popleft()[2])
-        self.next_plan_ns = now + self.command_period_ns
+        t0 = time.perf_counter_ns()
+        self._plan(*newest)
+        # planning takes ~1 ms (up to ~10 ms preempting a motion): at most a fifth of the time
+        spent = time.perf_counter_ns() - t0
+        self.next_plan_ns = now + max(self.command_period_ns, PLAN_SHARE * spent)
+
+    def _plan(self, kind: str, command, stamp: int) -> None:
         t = self._command_time(stamp)
         self._command_stamp = stamp  # for its accepted / rejected status
         if kind == 'pose':
-            q, p = msg.pose.orientation, msg.pose.position
-            target = ([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
-            result = self.generator.command_pose(t, *target)
+            result = self.generator.command_pose(t, *command)
             if result.accepted:
-                self.targets = {result.command_id: target}
+                self.targets = {result.command_id: command}
         else:
-            try:
-                waypoints = [ccv.waypoint_from_msg(pt) for pt in msg.points]
-            except ValueError as exc:
-                self._status('ERROR', 'rejected', f'bad waypoint: {exc}', stamp_ns=stamp)
-                return
-            result = self.generator.command_waypoints(t, waypoints)
+            result = self.generator.command_waypoints(t, command)
             if result.accepted:
                 self.targets = {}
 
@@ -379,6 +418,12 @@ class TrajectoryNode(Node):
             if self.held_by:
                 self.held_by = ''
                 self._status('OK', 'resumed', f'controller resumed {mode}: commands accepted')
+                target, self.resume_target = self.resume_target, None
+                if target is not None:  # the interrupted move goes on, from where it stopped
+                    t = self._command_time(0)
+                    result = self.generator.command_pose(t, *target)
+                    self.targets = {result.command_id: target} if result.accepted else {}
+                    self._report_events()
             return
         reason = values.get('hold_reason') or 'controller.mode is hold'
         if not self.held_by:
@@ -409,7 +454,7 @@ class TrajectoryNode(Node):
 
     def _restart_at_measured(self, values: dict) -> None:
         """The controller resumes once the reference is at the measured pose: restart it there
-        at rest, then plan the interrupted target again from there."""
+        at rest; the interrupted target is planned again from there once it has resumed."""
         try:
             p = json.loads(values['measured_position'])
             q = json.loads(values['measured_orientation'])
@@ -424,12 +469,10 @@ class TrajectoryNode(Node):
             'OK', 'restarted', f'reference restarted at the measured pose ({x:.6f}, {y:.6f}, '
             f'{z:.6f}) m, at rest',
         )  # fmt: skip
-        target = self.targets.get(self.interrupted)
+        # the interrupted move goes on once the controller has resumed (it resumes when it
+        # sees this reference at rest where the platform is)
+        self.resume_target = self.targets.get(self.interrupted)
         self.interrupted = 0
-        if target is not None:  # the interrupted move goes on, from where the platform is
-            result = self.generator.command_pose(t, *target)
-            self.targets = {result.command_id: target} if result.accepted else {}
-            self._report_events()
 
     # --- status -------------------------------------------------------------------------------
 

@@ -111,7 +111,7 @@ class DirectKinematicsObserver(Node):
         max_gap = declare(
             self,
             'observer.max_stamp_gap',
-            1.0,
+            10.0,
             'a measurement further ahead of the newest one is rejected, s',
             1e-6,
             3600.0,

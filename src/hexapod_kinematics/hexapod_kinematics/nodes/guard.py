@@ -76,6 +76,9 @@ class GuardNode(Node):
                 60.0,
             )
         )
+        # guard/validate's first answer loads compiled kernels (~60 ms): before the loop runs
+        home = (g.home_position, g.home_rotation)
+        would_accept(self.config, home, current_pose=home, frame_id=cv.BASE_FRAME)
         self.measured = None  # (stamp, p, R)
         self.last_reference_ns = 0
         self.reference_pose = (g.home_position, g.home_rotation)

@@ -15,6 +15,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from hexapod_kinematics.geometry import PresetError
+from hexapod_kinematics.ros.graph_check import SecondGraphCheck
 from hexapod_kinematics.ros.params import ConfigError
 from hexapod_kinematics.ros.profiling import CallbackProfile
 
@@ -88,12 +89,14 @@ def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind
     nodes: list[Node] = []
     executor = profile = None
     code = 0
+    check = SecondGraphCheck()  # a live twin of these nodes: refuse (ros/graph_check.py)
     try:
         try:
             for factory in factories:
                 nodes.append(factory())
         except ValueError as exc:  # every configuration error is a ValueError subclass
             raise ConfigError(str(exc)) from None
+        check.finish(nodes)
         executor = make_executor(kind)
         for node in nodes:
             executor.add_node(node)
@@ -110,6 +113,7 @@ def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind
         print(f'[FATAL] configuration error: {exc}', file=sys.stderr, flush=True)
         code = 2
     finally:
+        check.close()
         if profile is not None:
             profile.stop()
         for node in reversed(nodes):
