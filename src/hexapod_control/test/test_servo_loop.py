@@ -168,3 +168,77 @@ def test_tick_answers_recall_what_was_sent_for_a_tick_and_forget_the_oldest():
     assert answers.recall(0) is None and len(answers) == 2
     with pytest.raises(ValueError, match='depth'):
         TickAnswers(depth=0)
+
+
+def _held(loop, k_hold=30):
+    """A loop answering ticks 0..2, then held at tick ``k_hold`` on a stale estimate, with the
+    platform's last estimate at x = 2 mm + 1 um."""
+    lengths = np.full(6, 0.5)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.measurement(k * P, lengths, np.zeros(6))
+        assert _estimate(loop, k) is not None
+    loop.measurement((k_hold - 1) * P, lengths, np.zeros(6))
+    loop.measurement(k_hold * P, lengths, np.zeros(6))
+    assert loop.mode == 'hold'
+    return lengths
+
+
+def test_reset_resumes_only_once_the_reference_is_at_rest_at_the_measured_pose():
+    """controller/reset never steps: the reference went on without the platform (here it is at
+    x = 40 mm, the platform at 2 mm); reset asks for the reference at the measured pose and the
+    loop resumes when the reference it gets is there, at rest."""
+    loop = _loop(wait=False, est=10 * P, ref=50 * P)
+    lengths = _held(loop)
+    loop.reference(31 * P, _ref(40))  # a fresh reference, but far from the platform
+    _estimate(loop, 31)  # the estimate: x = 31 mm + 1 um
+    loop.measurement(31 * P, lengths, np.zeros(6))
+    events = list(loop.events)
+    ok, why = loop.reset('computed_torque')
+    assert ok and 'once the reference restarts at the measured pose' in why, why
+    assert loop.mode == 'hold' and loop.resuming == 'computed_torque' and loop.resumes == 1
+    np.testing.assert_allclose(loop.resume_pose[0], [31e-3 + 1e-6, 0, 0])
+    assert loop.measurement(32 * P, lengths, np.zeros(6)).hold  # still held: ref is elsewhere
+    p_here = loop.resume_pose[0]
+    loop.reference(33 * P, (p_here, EYE, np.zeros(6), np.zeros(6)))  # the re-based reference
+    out = loop.measurement(33 * P, lengths, np.zeros(6))
+    assert loop.mode == 'computed_torque' and not loop.resuming and loop.hold_reason == ''
+    assert out is None and loop.law.held is None  # tick 33 is answered by the law, not held
+    assert loop.events[len(events) :][-1] == 'resumed computed_torque from the measured pose'
+
+
+def test_reset_waits_for_the_legs_to_rest_and_gives_up_after_the_timeout():
+    loop = _loop(wait=False, est=10 * P, ref=50 * P)
+    loop.resume_timeout_ns = 100 * P
+    lengths = _held(loop)
+    loop.reference(31 * P, _ref(40))
+    _estimate(loop, 31)
+    loop.measurement(31 * P, lengths, np.full(6, 1e-3))  # the hold is still settling
+    ok, why = loop.reset('computed_torque')
+    assert not ok and 'still moving' in why and not loop.resuming
+    loop.measurement(32 * P, lengths, np.zeros(6))
+    ok, why = loop.reset('computed_torque')
+    assert ok and loop.resuming
+    for k in range(33, 140):  # the reference never comes to the platform (held at 31 mm)
+        loop.reference(k * P, _ref(40))
+        loop.pose(k * P, np.array([31e-3, 0, 0]), EYE)
+        loop.twist(k * P, np.zeros(6))
+        loop.measurement(k * P, lengths, np.zeros(6))
+    assert loop.mode == 'hold' and not loop.resuming
+    assert 'resume failed: the reference did not restart at the measured pose' in loop.hold_reason
+
+
+def test_an_estimate_ahead_of_every_measurement_waits_and_an_old_measurement_changes_nothing():
+    """An estimate stamped after the newest measurement is not the plant's tick: not answered
+    until that measurement has been seen (then at once)."""
+    loop = _loop(wait=False)
+    lengths = np.full(6, 0.5)
+    loop.reference(0, _ref(0))
+    loop.measurement(0, lengths, np.zeros(6))
+    assert _estimate(loop, 0).stamp == 0
+    loop.reference(1 * P, _ref(1))
+    assert _estimate(loop, 5) is None  # tick 5 not measured yet
+    out = loop.measurement(5 * P, lengths, np.zeros(6))
+    assert out is not None and out.stamp == 5 * P and not out.hold
+    assert loop.measurement(2 * P, np.full(6, 0.1), np.zeros(6)) is None
+    assert loop.measured[0] == 5 * P and loop.measured[1][0] == 0.5

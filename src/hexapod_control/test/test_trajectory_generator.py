@@ -732,3 +732,31 @@ def test_a_verdict_without_reason_is_explained_by_its_describe():
     assert (
         result.reason == 'validator: rejected: layer leg_stroke (leg_3 max) at t=0.2 s by 1.2 mm'
     )
+
+
+def test_restart_at_a_pose_ends_the_motion_there_at_rest():
+    """After a hold the reference restarts where the platform is (``restart_at``): the active
+    motion is reported interrupted, the reference is at rest at that pose, and a command then
+    plans from there."""
+    gen = _gen()
+    assert gen.command_pose(0.0, HOME + np.array([0.01, 0.0, 0.0]), np.eye(3)).accepted
+    gen.pop_events()
+    gen.update(0.05)
+    here = HOME + np.array([0.002, 0.0, 0.0])
+    assert gen.restart_at(0.06, here, [0.0, 0.0, 0.0, 1.0], 'held') == 1
+    (event,) = gen.pop_events()
+    assert (event.kind, event.command_id, event.reason) == ('interrupted', 1, 'held')
+    s = gen.update(0.07)
+    assert_allclose(s.position, here, rtol=0, atol=0)
+    assert not s.twist.any() and not gen.is_moving()
+    r = gen.command_pose(0.07, HOME, np.eye(3))
+    assert r.accepted and r.path.sample(0.0).position.tolist() == here.tolist()
+    with pytest.raises(ValueError, match='before the last time'):
+        gen.restart_at(0.01, here, np.eye(3))
+    assert gen.restart_at(0.08, here, np.eye(3)) == 2  # the new move, interrupted at once
+
+
+def test_check_pose_names_what_is_malformed_without_planning():
+    assert TrajectoryGenerator.check_pose(HOME, [0, 0, 0, 1]) == ''
+    assert 'NaN' in TrajectoryGenerator.check_pose([math.nan, 0, 0.5], [0, 0, 0, 1])
+    assert 'quaternion' in TrajectoryGenerator.check_pose(HOME, [0, 0, 0, 2])

@@ -347,3 +347,25 @@ def test_the_fast_path_decides_and_leaves_the_state_exactly_as_update(config, le
                 assert (out_fast is ref) == (out_slow is ref)
             assert _guard_state(fast) == _guard_state(slow)
     assert fast_taken > 1000 and declined > 100
+
+
+def test_a_reference_restarting_at_rest_at_the_measured_pose_is_no_jump(config, left):
+    """After a controller hold the reference restarts where the platform is: that jump passes
+    (at rest, at the measured pose, within the resume tolerances); the same jump elsewhere, or
+    while moving, is a continuity fault."""
+    home = left.geometry.home_position
+    far = home + np.array([0.008, 0.0, 0.0])  # where the held platform is, 8 mm away
+    for measured, ref, passes in (
+        ((far, np.eye(3)), _rest(far), True),
+        ((far, np.eye(3)), _rest(far + np.array([0.0, 0.0, 5e-4])), False),  # 0.5 mm off
+        ((home + np.array([0.0, 0.004, 0.0]), np.eye(3)), _rest(far), False),  # not there
+        ((far, np.eye(3)), PathSample(far, np.eye(3), np.full(6, 0.01), np.zeros(6)), False),
+        (None, _rest(far), False),
+    ):
+        guard = RuntimeGuard(config, initial=_rest(home))
+        out, state = guard.update(DT, _rest(home), measured)
+        assert state.mode == 'passing'
+        out, state = guard.update(2 * DT, ref, measured)
+        assert (state.fault is None) == passes, (measured, ref, state.fault)
+        if passes:
+            np.testing.assert_array_equal(out.position, far)
