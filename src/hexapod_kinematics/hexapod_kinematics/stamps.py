@@ -88,11 +88,12 @@ def command_start(
 class StampStream:
     """The newest accepted stamp of a measurement stream and the rules above (module docstring).
 
-    ``last`` lives in a 1-element int64 array (``cell``), so a compiled kernel can hold the same
-    state (the observer's ``loop_kernels.observe`` reads and advances it).
+    ``last`` is an int; with ``cell`` (a 1-element int64 array) it lives there instead, so a
+    compiled kernel can hold the same state (the observer's ``loop_kernels.observe`` reads and
+    advances it, and the node books only what the kernel rejects).
     """
 
-    __slots__ = ('_run', '_run_last', 'cell', 'max_gap_ns', 'rebase_after')
+    __slots__ = ('_last', '_run', '_run_last', 'cell', 'max_gap_ns', 'rebase_after')
 
     def __init__(self, max_gap_ns: int, rebase_after: int = 3, cell: np.ndarray | None = None):
         if max_gap_ns <= 0:
@@ -101,25 +102,40 @@ class StampStream:
             raise ValueError(f'rebase_after must be >= 1, got {rebase_after}')
         self.max_gap_ns = int(max_gap_ns)
         self.rebase_after = int(rebase_after)
-        self.cell = cell if cell is not None else np.full(1, -1, dtype=np.int64)
+        self.cell = cell
+        self._last = -1 if cell is None else int(cell[0])
         self._run = 0  # consecutive rejected stamps forming a stream of their own
         self._run_last = 0
 
     @property
     def last(self) -> int:
         """The newest accepted stamp (ns; -1 before the first)."""
-        return int(self.cell[0])
+        return self._last if self.cell is None else int(self.cell[0])
 
     def classify(self, stamp: int) -> int:
         """NEW / REPEAT / REBASED (accept) or OLD / AHEAD (reject) for ``stamp``; updates only
         the rejected-run bookkeeping (``commit`` advances the stream)."""
-        last = int(self.cell[0])
+        last = self._last if self.cell is None else int(self.cell[0])
         if last < stamp <= last + self.max_gap_ns or last < 0 <= stamp:
             self._run = 0
             return NEW
         if stamp == last:
             return REPEAT
         return self.rejected(stamp)
+
+    def advance(self, stamp: int) -> bool:
+        """The fast path (without ``cell``): a stamp a tick or a few ahead is committed, True;
+        the same stamp again is True too; anything else False (``classify`` then says what)."""
+        last = self._last
+        if last < stamp <= last + self.max_gap_ns:
+            self._last = stamp
+            self._run = 0
+            return True
+        return stamp == last
+
+    def accepted(self) -> None:
+        """A stamp was accepted elsewhere (the kernel): a rejected run is broken."""
+        self._run = 0
 
     def rejected(self, stamp: int) -> int:
         """Book a rejected ``stamp`` (OLD or AHEAD of the stream); REBASED once
@@ -133,15 +149,18 @@ class StampStream:
         if self._run >= self.rebase_after:
             self._run = 0
             return REBASED
-        return OLD if stamp < int(self.cell[0]) else AHEAD
+        return OLD if stamp < self.last else AHEAD
 
     def commit(self, stamp: int) -> None:
         """``stamp`` was used: the stream is there now."""
-        self.cell[0] = stamp
+        if self.cell is None:
+            self._last = stamp
+        else:
+            self.cell[0] = stamp
 
     def reason(self, code: int, stamp: int) -> str:
         """Why ``stamp`` was rejected with ``code``."""
-        last = int(self.cell[0])
+        last = self.last
         if code == OLD:
             return f'out-of-order stamp {stamp} ns < last {last} ns'
         return (

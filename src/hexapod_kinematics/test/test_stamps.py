@@ -92,3 +92,14 @@ def test_the_stream_rejects_bad_parameters():
         StampStream(0)
     with pytest.raises(ValueError, match='rebase_after'):
         StampStream(S, rebase_after=0)
+
+
+def test_advance_is_the_fast_path_and_defers_anything_else():
+    s = StampStream(10 * S)
+    assert not s.advance(50 * S)  # a first stamp beyond the gap: classify decides (NEW)
+    assert s.classify(50 * S) == NEW
+    s.commit(50 * S)
+    assert s.advance(50 * S + 1_000_000) and s.last == 50 * S + 1_000_000
+    assert s.advance(50 * S + 1_000_000)  # the same tick again
+    assert not s.advance(150 * S) and not s.advance(S)
+    assert s.last == 50 * S + 1_000_000

@@ -260,17 +260,18 @@ class ControllerNode(Node):
             self._reject(f'joint states: {exc}')
             return
         stream = self.stream
-        verdict = stream.classify(stamp)
-        if verdict >= OLD:
-            self._reject(f'joint states: {stream.reason(verdict, stamp)}')
-            return
-        if verdict == REBASED:
-            self.get_logger().warning(
-                f'measurement stream moved from {stream.last} ns to {stamp} ns: following it'
-            )
-            self.loop.restart()
-            self.answers.clear()
-        stream.commit(stamp)
+        if not stream.advance(stamp):  # not the next tick(s): the stamp policy decides
+            verdict = stream.classify(stamp)
+            if verdict >= OLD:
+                self._reject(f'joint states: {stream.reason(verdict, stamp)}')
+                return
+            if verdict == REBASED:
+                self.get_logger().warning(
+                    f'measurement stream moved from {stream.last} ns to {stamp} ns: following it'
+                )
+                self.loop.restart()
+                self.answers.clear()
+            stream.commit(stamp)
         again = self.answers.recall(stamp) if self.loop.mode == 'hold' else None
         if again is not None:
             self.pub.publish(again)  # a repeated tick: the same answer again

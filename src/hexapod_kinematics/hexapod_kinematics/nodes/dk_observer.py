@@ -248,7 +248,7 @@ class DirectKinematicsObserver(Node):
             self.last_level = 'FOREIGN'  # the next good solve reports OK again
 
     def _converged(self, stamp: int) -> None:
-        self.stream._run = 0
+        self.stream.accepted()
         self.window.add(self.solver)
         if self.last_level != 'OK' or stamp - self.last_status_ns >= self.status_period_ns:
             self._publish_status(stamp, 'OK', 'converged', self.solver)

@@ -229,6 +229,7 @@ class SourceGate:
             self._matched = _rclpy.EventHandle(
                 subscription.handle, QoSSubscriptionEventType.RCL_SUBSCRIPTION_MATCHED
             )
+        self._take_status = self._matched.take_event
         self._own_shadow_node = shadow_node is None
         self.shadow_node = shadow_node or rclpy.create_node(
             f'{node.get_name()}_sources',
@@ -271,7 +272,7 @@ class SourceGate:
 
     def admit(self, data: bytes) -> bool:
         """True if ``data`` (a sample the subscription's callback received) is to be used."""
-        if self._fast and self._matched.take_event().total_count == self._total:
+        if self._fast and self._take_status().total_count == self._total:
             return True
         return self._admit_attributed(data)
 
