@@ -193,13 +193,16 @@ class CSolver:
 
 
 def make_timed_loop(now):
-    """A numba loop timing each ``dk_solve`` with the C library's clock (same timer as C)."""
+    """A numba loop timing each ``dk_solve`` (and ``dk_track``, the tracking-safety test, with
+    ``track``) with the C library's clock (same timer as C)."""
 
     @njit(cache=False)
-    def timed(buf, rho, ns, iterations, poses):
+    def timed(buf, rho, ns, iterations, poses, track):
         for k in range(rho.shape[0]):
             t0 = now()
             code = dkc.dk_solve(buf, rho[k])
+            if track and code == 0:
+                dkc.dk_track(buf, 1e-3)
             t1 = now()
             ns[k] = t1 - t0
             iterations[k] = int(buf[dkc.OUT_ITER]) if code == 0 else -1 - code
@@ -290,6 +293,23 @@ def _python_loop(dk: DirectKinematics, rho):
         it[k] = dk.out_iterations if code == 0 else -1 - code
         out[k] = dk.output[:12]
     return ns, it, out
+
+
+def _python_track_loop(dk: DirectKinematics, rho, dt: float = 1e-3):
+    """``_python_loop`` with the observer's tracking-safety test after each solve (timed)."""
+    n = len(rho)
+    ns, it, out = np.empty(n, np.int64), np.empty(n, np.int64), np.empty((n, 12))
+    verdicts = np.empty(n, np.int64)
+    solve, track = dk.solve_into, dk.track
+    for k in range(n):
+        x = rho[k]
+        t0 = time.perf_counter_ns()
+        code = solve(x)
+        verdicts[k] = track(dt) if code == 0 else -1
+        ns[k] = time.perf_counter_ns() - t0
+        it[k] = dk.out_iterations if code == 0 else -1 - code
+        out[k] = dk.output[:12]
+    return ns, it, out, verdicts
 
 
 def _cold(dk: DirectKinematics, rho):
@@ -383,6 +403,21 @@ def rows(
     ns, it, out = _python_loop(dk_nc, rho)
     add('ours compiled, certify=False', ns, it, out, residual_of(out, rho), note='no radius')
 
+    # The observer's tick: the solve and the tracking-safety test (Merlet §4.6.1.3, issue 12).
+    velocity = preset.raw['motion']['velocity_max']
+    dk_t = DirectKinematics(g, velocity_max=velocity)
+    dk_t.reset(p0, R0)
+    dk_t.start(rho[0])
+    ns, it, out, verdicts = _python_track_loop(dk_t, rho)
+    add(
+        'ours compiled + tracking test: solve_into() + track()',
+        ns,
+        it,
+        out,
+        residual_of(out, rho),
+        note=f'{int(np.sum(verdicts == 0))}/{len(rho)} certified',
+    )
+
     # How the per-call cost splits: the numba dispatcher vs our entry-point call vs pure work.
     dk.reset(p0, R0)
     buf = dk._impl.buf
@@ -399,13 +434,16 @@ def rows(
     dll, c_note = build_c_library()
     if dll is not None:
         loop = make_timed_loop(dll.dk_now_ns)
-        for certify, label in ((True, ''), (False, ', certify=False')):
-            d = DirectKinematics(g, certify=certify)
+        variants = ((True, False, ''), (False, False, ', certify=False'), (True, True, ' + track'))
+        for certify, track, label in variants:
+            d = DirectKinematics(g, certify=certify, velocity_max=velocity if track else None)
             d.reset(p0, R0)
+            if track:
+                d.start(rho[0])
             b = d._impl.buf.copy()
             ns_l, it_l, out_l = np.empty(n, np.int64), np.empty(n, np.int64), np.empty((n, 12))
-            loop(b.copy(), rho[:10], ns_l[:10], it_l[:10], out_l[:10])  # compile
-            loop(b, rho, ns_l, it_l, out_l)
+            loop(b.copy(), rho[:10], ns_l[:10], it_l[:10], out_l[:10], track)  # compile
+            loop(b, rho, ns_l, it_l, out_l, track)
             add(
                 f'ours compiled in a numba loop{label}',
                 ns_l,

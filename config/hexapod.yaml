@@ -27,7 +27,13 @@
     observer.max_iterations: 12
     observer.method: quasi_newton     # or newton
     observer.backend: compiled        # or numpy (the reference implementation)
-    observer.certify: true            # Kantorovich radius in observer/status
+    observer.certify: true            # Kantorovich radii and the tracking-safety test (Merlet
+                                      # 4.6.1.3): an estimate is certified when its uniqueness
+                                      # ball holds the last certified pose plus the motion bound
+    observer.uncertified: hold        # an uncertified estimate: hold (withheld; the controller
+                                      # holds, the guard stops) or publish (sent, WARN status)
+    # observer.velocity_max: 6 floats, m/s and rad/s per axis, the motion bound (default: the
+    #   preset's motion.velocity_max); observer.certificate_length: m/rad (0: chosen at home)
     observer.stale_timeout: 0.1       # s behind /clock (needs use_sim_time); then rejected
     observer.status_period: 0.05      # s (sim); and at once on every failure
 

@@ -68,6 +68,9 @@ def test_demo_trajectory_is_tracked_within_10um(graph):
     assert m['orientation_error_rms_rad'] <= 1e-4, m
     assert m['deadline_misses'] == 0, m
     assert m['dk_iterations_max'] <= 4
+    # The certificate held on every tick (issue 12): every solve certified, none refused.
+    assert m['dk_solves'] >= 7000 and m['dk_uncertified'] == 0, m
+    assert m['dk_certificate_margin_min_m'] > 1e-3, m
 
 
 def test_computed_torque_beats_pd_tenfold_on_the_fast_circle(graph, tmp_path):
@@ -190,6 +193,54 @@ def test_killing_the_observer_holds_within_50ms(node_processes, tmp_path, rclpy_
     p_end = cv.pose_from_msg(after[-1].pose)[0]
     p_kill = cv.pose_from_msg(after[0].pose)[0]
     assert np.linalg.norm(p_end - p_kill) < 2e-3, 'the held platform drifted'
+
+
+def test_an_uncertified_estimate_holds_the_legs_and_stops_the_guard(graph):
+    """observer.uncertified = hold (the default) through the real graph: a motion bound the
+    uniqueness ball cannot hold at 1 kHz (observer.velocity_max 10 m/s, 10 rad/s) makes every
+    estimate after the certified start uncertified. The controller holds on the very tick the
+    observer withholds, the guard stops, each status says why, and the plant stays in lockstep
+    with the platform at rest."""
+    m = graph.run(
+        program='demo_program.yaml',
+        duration=1.0,
+        layout='composed',
+        sets=('dk_observer:observer.velocity_max=[10.0, 10.0, 10.0, 10.0, 10.0, 10.0]',),
+    )
+    log = m['log']
+    assert m['deadline_misses'] == 0, m
+    refused = [
+        s
+        for s in _messages(log, '/hexapod/observer/status')
+        if cv.status_values(s).get('reason') == 'uncertified'
+    ]
+    assert refused and all(s.level == DiagnosticStatus.ERROR for s in refused)
+    first = min(int(cv.status_values(s)['stamp_ns']) for s in refused)
+    assert 'estimate not certified' in refused[0].message and 'action: hold' in refused[0].message
+    assert m['dk_uncertified'] >= 900 and m['dk_solves'] >= 900, m
+    estimates = [cv.stamp_to_ns(e.header.stamp) for e in _messages(
+        log, '/hexapod/platform/pose_estimate')]  # fmt: skip
+    assert estimates and max(estimates) < first  # only the certified start was published
+    holds = [
+        s
+        for s in _messages(log, '/hexapod/controller/status')
+        if cv.status_values(s).get('mode') == 'hold'
+    ]
+    assert holds and 'estimate not certified' in holds[0].message
+    assert min(int(cv.status_values(s)['stamp_ns']) for s in holds) == first
+    commands = {
+        cv.stamp_to_ns(c.header.stamp) for c in _messages(log, '/hexapod/legs/effort_command')
+    }
+    assert first in commands  # the withheld tick itself was answered (with the hold)
+    stops = [
+        st
+        for arr in _messages(log, '/hexapod/guard/state')
+        for st in arr.status
+        if st.name == 'guard' and 'pose estimate refused by the observer' in st.message
+    ]
+    assert stops and cv.status_values(stops[0])['latched'] == 'True'
+    truth = [cv.pose_from_msg(t.pose)[0] for t in _messages(log, '/hexapod/platform/pose_truth')]
+    assert len(truth) >= 900 and np.abs(np.array(truth) - HOME).max() < 1e-4
 
 
 class Client:

@@ -1,5 +1,6 @@
 """dk_observer as a separate process over DDS: it tracks the leg lengths of a moving pose, and
-bad measurements get a status and no pose while the node keeps running (issue 2)."""
+bad measurements get a status and no pose while the node keeps running (issue 2); its
+certificate refuses an estimate that another assembly mode could be (issue 12)."""
 
 from __future__ import annotations
 
@@ -193,7 +194,7 @@ def test_a_calibrated_sensor_model_turns_readings_into_lengths(
         _wait_matched(probe, spin, node_processes)
         g = PRESET.geometry
         for k in range(1, 6):
-            p, R = moving_pose(0.05 * k)
+            p, R = moving_pose(1e-3 * k)
             lengths = leg_lengths(g, p, R)
             readings = (lengths - np.asarray(offsets)) / np.asarray(gains)
             rates = np.full(6, 1e-3)
@@ -277,5 +278,130 @@ def test_a_measurement_stale_against_sim_time_gets_a_status_and_no_pose(
         assert spin(probe.executor, reported, timeout=10), [s.message for s in probe.statuses]
         assert stale not in probe.poses
         node_processes.assert_alive()
+    finally:
+        probe.close()
+
+
+def test_the_certificate_withholds_what_could_be_another_assembly_mode(
+    node_processes, rclpy_context, spin, tmp_path
+):
+    """A platform turning at its speed limit through the Table 5.1 robot's singularity (torsion
+    −π/2 at the home position; a preset whose home pose is 30 mrad from it): plain Newton follows
+    the mirror solution into the other assembly mode (computed here), while the observer publishes
+    only true poses and withholds the rest with an ERROR status, reason ``uncertified``, that says
+    why (the radius against what the motion bound needed)."""
+    import yaml
+
+    from hexapod_kinematics.direct_kinematics import DirectKinematics
+    from hexapod_kinematics.geometry import find_config_file
+    from hexapod_kinematics.rotations import rot_z
+
+    phi_s = -math.pi / 2
+    data = yaml.safe_load(find_config_file('robots/inria_left_hand.yaml').read_text())
+    data['name'] = 'near_singular'
+    data['geometry']['home_orientation_zxz'] = [phi_s + 0.0303, 0.0, 0.0]
+    preset_file = tmp_path / 'near_singular.yaml'
+    preset_file.write_text(yaml.safe_dump(data))
+    node_processes.start(
+        'dk_observer',
+        [
+            'dk_observer', '--ros-args', '-r', '__ns:=/hexapod',
+            '-p', 'observer.stale_timeout:=0.0', '-p', 'observer.status_period:=0.0',
+            '-p', f'robot.preset:={preset_file}',
+        ],
+    )  # fmt: skip
+    g = PRESET.geometry
+    n, rate = 60, 0.6  # rad/s, the preset's per-axis limit
+    phi = phi_s + 0.0303 - rate * DT * np.arange(n)
+    poses = [(g.home_position, rot_z(x)) for x in phi]
+    rho = [leg_lengths(g, p, R) for p, R in poses]
+    # What plain Newton would have published: a jump to the mirror solution.
+    naive = DirectKinematics(g)
+    naive.reset(*poses[0])
+    wrong = set()
+    for k, r in enumerate(rho):
+        assert naive.solve_into(r) == 0
+        if rotation_angle_between(naive.out_rotation, poses[k][1]) > 1e-4:
+            wrong.add(k)
+    assert wrong
+    probe = Probe(rclpy_context)
+    try:
+        _wait_matched(probe, spin, node_processes)
+        stamps = []
+        for k, r in enumerate(rho):
+            stamp = (k + 1) * 1_000_000
+            stamps.append(stamp)
+            probe.pub.publish(cv.joint_state(stamp, r, np.zeros(6), np.zeros(6)))
+
+            def answered(s=stamp):
+                return s in probe.poses or any(
+                    cv.status_values(st).get('stamp_ns') == str(s) for st in probe.statuses
+                )
+
+            assert spin(probe.executor, answered, timeout=10), k
+        node_processes.assert_alive()
+        refused = {}
+        for st in probe.statuses:
+            values = cv.status_values(st)
+            if values.get('reason') == 'uncertified':
+                assert st.level == DiagnosticStatus.ERROR
+                assert values['certified'] == 'False' and values['estimate'] == 'withheld'
+                refused[int(values['stamp_ns'])] = st.message
+        assert refused and not (set(refused) & set(probe.poses))
+        assert {stamps[k] for k in wrong} <= set(refused), 'a wrong-mode estimate was published'
+        for stamp, msg in probe.poses.items():
+            p, R = cv.pose_from_msg(msg.pose)
+            k = stamps.index(stamp)
+            assert rotation_angle_between(R, poses[k][1]) < 1e-7, k
+            assert np.abs(p - poses[k][0]).max() < 1e-7, k
+        assert len(probe.poses) >= 3  # the far part was certified and published
+        message = next(iter(refused.values()))
+        assert 'estimate not certified' in message and 'uniqueness radius' in message
+        assert 'needed' in message and 'action: hold' in message
+    finally:
+        probe.close()
+
+
+def test_after_a_long_loss_observer_reset_certifies_from_the_home_pose(
+    observer, rclpy_context, spin
+):
+    """Samples that stop for 0.2 s leave a motion box (16 mm at 0.08 m/s) no uniqueness ball
+    holds: refused, and refused again however often the same lengths come. observer/reset
+    (std_srvs/Trigger) certifies afresh by continuation from the home pose."""
+    from std_srvs.srv import Trigger
+
+    probe = Probe(rclpy_context)
+    client = probe.node.create_client(Trigger, 'observer/reset')
+    try:
+        _wait_matched(probe, spin, observer)
+        g = PRESET.geometry
+        p = g.home_position + np.array([0.003, 0.0, 0.0])
+        rho = leg_lengths(g, p, np.eye(3))
+
+        def send(stamp):
+            probe.pub.publish(cv.joint_state(stamp, rho, np.zeros(6), np.zeros(6)))
+
+            def answered():
+                return stamp in probe.poses or any(
+                    cv.status_values(st).get('stamp_ns') == str(stamp) for st in probe.statuses
+                )
+
+            assert spin(probe.executor, answered, timeout=10), stamp
+
+        send(1_000_000)
+        assert 1_000_000 in probe.poses  # the start, from home
+        send(201_000_000)
+        send(202_000_000)
+        assert not {201_000_000, 202_000_000} & set(probe.poses)
+        values = cv.status_values(probe.statuses[-1])
+        assert values['reason'] == 'uncertified' and float(values['motion_bound_dt']) >= 0.2
+        assert spin(probe.executor, client.service_is_ready, timeout=10)
+        future = client.call_async(Trigger.Request())
+        assert spin(probe.executor, future.done, timeout=10)
+        assert future.result().success, future.result().message
+        send(203_000_000)
+        assert 203_000_000 in probe.poses
+        pe, _ = cv.pose_from_msg(probe.poses[203_000_000].pose)
+        assert np.abs(pe - p).max() < 1e-9
     finally:
         probe.close()

@@ -12,6 +12,10 @@ returns. Its parts:
   ever answers the newest complete estimate: a tick the loop fell behind on is not worth answering.
 - ``Watchdog``: after the first command, a measurement whose estimate or reference is older than
   its timeout is a reason to hold.
+- An estimate the observer withholds because its certificate refused it (``estimate_refused``:
+  another assembly mode cannot be excluded) is a reason to hold at once, on the tick it names:
+  the hold answers that tick with the legs held at that tick's measured lengths, whichever of the
+  two messages (the measurement, the observer's status) arrives first.
 - ``ServoLoop``: the modes (``computed_torque``, ``pd``, ``hold``), the latched hold (legs held at
   their measured lengths, no direct kinematics needed) and its reset, around the control law
   (``computed_torque.ComputedTorqueController``).
@@ -157,6 +161,8 @@ class ServoLoop:
         self.started = False  # the first command has been sent
         self.last_answered_ns = -1
         self.measured: tuple | None = None  # (stamp, lengths, rates), the newest
+        self.refused: tuple[int, str] | None = None  # (stamp, why): an estimate withheld
+        self.refused_ns = -1  # the newest tick whose estimate was withheld
 
     # --- inputs ---------------------------------------------------------------------------
 
@@ -171,9 +177,31 @@ class ServoLoop:
         self.join.add_reference(stamp, reference)
         return self._try_answer()
 
+    def estimate_refused(self, stamp: int, why: str) -> Command | None:
+        """The observer withheld its estimate of tick ``stamp`` (not certified): hold, latched
+        like the watchdog's hold. Returns the hold answering that tick once its measurement is in
+        (else ``measurement`` answers it)."""
+        self.refused_ns = max(self.refused_ns, stamp)
+        if self.mode == 'hold':
+            return None
+        self.refused = (stamp, why)
+        m = self.measured
+        if m is None or m[0] < stamp:
+            return None  # the measurement of that tick decides the held lengths: wait for it
+        return self._hold_refused(m)
+
+    def _hold_refused(self, m: tuple) -> Command | None:
+        self.enter_hold(f'estimate not certified (tick {self.refused[0]} ns): {self.refused[1]}')
+        self.refused = None
+        if m[0] <= self.last_answered_ns:
+            return None
+        return self._answered(m[0], self.law.hold(m[1], m[2]), hold=True)
+
     def measurement(self, stamp: int, lengths: np.ndarray, rates: np.ndarray) -> Command | None:
         """A measurement of the legs: the watchdog's clock, and the input of ``hold``."""
         self.measured = (stamp, lengths, rates)
+        if self.refused is not None and stamp >= self.refused[0] and self.mode != 'hold':
+            return self._hold_refused(self.measured)
         if stamp <= self.last_answered_ns or not (self.started or self.mode == 'hold'):
             return None
         if self.mode != 'hold':
@@ -201,8 +229,14 @@ class ServoLoop:
         m, j = self.measured, self.join
         if m is None or self.watchdog.stale(m[0], j.latest_estimate_ns, j.latest_reference_ns):
             return False, f'inputs still stale: {self.hold_reason}'
+        if j.latest_estimate_ns < self.refused_ns:
+            return False, (
+                f'no certified estimate since the one withheld at tick {self.refused_ns} ns: '
+                f'{self.hold_reason}'
+            )
         self.mode = 'computed_torque' if configured_mode == 'hold' else configured_mode
         self.hold_reason = ''
+        self.refused = None
         self.law.release_hold()
         self.law.reset_integral()
         return True, f'resumed {self.mode}'

@@ -107,6 +107,40 @@ def test_the_watchdog_holds_on_a_stale_estimate_and_reset_needs_fresh_inputs():
     assert ('reset_integral',) in loop.law.calls
 
 
+@pytest.mark.parametrize('first', ['measurement', 'refusal'])
+def test_a_refused_estimate_holds_that_tick_whichever_message_comes_first(first):
+    """The observer withholds the estimate of tick 3 (not certified): the loop holds at once and
+    answers tick 3 with the legs held at tick 3's lengths, in either arrival order (lockstep's
+    determinism); it stays latched, and reset needs fresh estimates again."""
+    loop = _loop(wait=True)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.reference((k + 1) * P, _ref(k + 1))
+        loop.measurement(k * P, np.full(6, 0.5), np.zeros(6))
+        assert _estimate(loop, k) is not None
+    loop.reference(4 * P, _ref(4))
+    lengths = np.full(6, 0.51)
+    why = 'uniqueness radius 0.0010 mm; needed 0.2 mm'
+    if first == 'measurement':
+        assert loop.measurement(3 * P, lengths, np.zeros(6)) is None  # waits for the estimate
+        out = loop.estimate_refused(3 * P, why)
+    else:
+        assert loop.estimate_refused(3 * P, why) is None  # waits for tick 3's lengths
+        assert loop.measurement(2 * P, np.full(6, 0.5), np.zeros(6)) is None  # an older one
+        out = loop.measurement(3 * P, lengths, np.zeros(6))
+    assert out is not None and out.hold and out.stamp == 3 * P
+    assert loop.mode == 'hold' and loop.law.held == 0.51
+    assert loop.hold_reason == f'estimate not certified (tick {3 * P} ns): {why}'
+    assert loop.estimate_refused(4 * P, why) is None  # already holding
+    assert loop.measurement(4 * P, lengths, np.zeros(6)).hold
+    ok, reason = loop.reset('computed_torque')
+    assert not ok and 'no certified estimate since' in reason
+    loop.reference(5 * P, _ref(5))
+    assert _estimate(loop, 5) is None  # a certified estimate again (held: no command)
+    ok, reason = loop.reset('computed_torque')
+    assert ok, reason
+
+
 def test_a_stale_reference_holds_too():
     w = Watchdog(10 * P, 50 * P)
     assert w.stale(100 * P, 95 * P, 60 * P) is None

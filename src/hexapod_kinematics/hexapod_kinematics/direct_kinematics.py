@@ -27,6 +27,13 @@ residual increases → 'diverged'; min |U_kk| ≤ ``pivot_tolerance`` · max |U_
 length outside [min − margin, max + margin] gives 'outside_limits' before any iteration (the
 default margin is 10 % of the stroke, so lengths slightly outside the limits still solve).
 
+Tracking safety (Merlet §4.6.1.3-4, seed L2675; ``certification`` has the proofs): every
+converged result also gets the radius of its ball of guaranteed uniqueness, and ``track(dt)``
+certifies it when that ball contains the last certified pose plus the largest motion possible in
+``dt`` within ``velocity_max``: then no other solution (no other assembly mode) can be the pose
+the platform is at. A refused result is dropped (the warm start goes back to the last certified
+pose). ``start`` certifies the first solution by continuation from the home pose.
+
 Warm start from the last good estimate (each converged result, re-orthonormalised); cold start
 from the geometry's home pose (``reset()``). A failed solve leaves the estimate untouched and drops
 the stored factorisation, so a bad input never corrupts the next warm start.
@@ -48,12 +55,20 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
+from hexapod_kinematics import certification as _cert
 from hexapod_kinematics import dk_compiled as _dkc
-from hexapod_kinematics.certification import _inverse_from_lu, _radius_from_constants
+from hexapod_kinematics.certification import (
+    _inverse_from_lu,
+    _radius_from_constants,
+    motion_bounds,
+    tracking_verdict,
+    uniqueness_ball,
+    uniqueness_certificate,
+)
 from hexapod_kinematics.geometry import N_LEGS, HexapodGeometry
 from hexapod_kinematics.inverse_kinematics import leg_kinematics, leg_lengths
 from hexapod_kinematics.jacobian import inverse_jacobian_from_legs
-from hexapod_kinematics.rotations import exp_so3
+from hexapod_kinematics.rotations import exp_so3, log_so3
 
 REASONS = _dkc.REASONS
 CONVERGED = _dkc.CONVERGED
@@ -61,8 +76,14 @@ ITERATION_LIMIT = _dkc.ITERATION_LIMIT
 DIVERGED = _dkc.DIVERGED
 SINGULAR_JACOBIAN = _dkc.SINGULAR_JACOBIAN
 OUTSIDE_LIMITS = _dkc.OUTSIDE_LIMITS
+TRACK_CERTIFIED = _dkc.TRACK_CERTIFIED
+TRACK_REFUSED = _dkc.TRACK_REFUSED
+TRACK_NO_START = _dkc.TRACK_NO_START
+TRACK_OFF = _dkc.TRACK_OFF
+TRACK_VERDICTS = _dkc.TRACK_VERDICTS
 METHODS = ('quasi_newton', 'newton')
 _NDARRAY = np.ndarray
+_ik_lengths = leg_lengths
 _FLOAT64 = np.dtype(np.float64)
 BACKENDS = ('compiled', 'numpy')
 
@@ -83,6 +104,8 @@ class DKResult:
     (0 if singular or not converged). reason : one of ``REASONS``.
     certified_radius : Kantorovich radius about the result (``certification``), ∞-norm of
     (δp m, δθ rad); NaN if not certified or not computed.
+    uniqueness_radius : radius of the ball of guaranteed uniqueness about the result, m in the
+    metric (δp, s δθ) of the solver's ``certificate_length`` s; NaN if none.
     """
 
     position: np.ndarray
@@ -93,6 +116,7 @@ class DKResult:
     assembly_mode_sign: int
     reason: str
     certified_radius: float
+    uniqueness_radius: float = math.nan
 
 
 def _check_rotation(R, field: str) -> np.ndarray:
@@ -130,12 +154,49 @@ class NumpyBackend:
         self.lu_valid = False
         self.lu_age = 0
         self.output = np.zeros(_dkc.OUT_LEN)
+        self.tracking = np.full(_dkc.TRACK_LEN, math.nan)
         self.bad_index = -1
+        self.cert_valid = False
+        self.cert_p = self.p.copy()
+        self.cert_R = self.R.copy()
 
     def set_estimate(self, p: np.ndarray, R: np.ndarray) -> None:
         self.p = np.array(p, dtype=float)
         self.R = np.array(R, dtype=float)
         self.lu_valid = False
+
+    def set_certified(self, p, R, valid: bool) -> None:
+        self.cert_p = np.array(p, dtype=float)
+        self.cert_R = np.array(R, dtype=float)
+        self.cert_valid = bool(valid)
+
+    def get_certified(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        return self.cert_p.copy(), self.cert_R.copy(), self.cert_valid
+
+    def track(self, dt: float) -> int:
+        """``dk_compiled.dk_track`` in numpy (same verdict, same state change)."""
+        s, out = self.s, self.tracking
+        out[1:] = math.nan
+        out[7] = dt
+        if s['translation_speed'] is None or not s['certify']:
+            out[1] = TRACK_OFF
+            return TRACK_OFF
+        if not self.cert_valid:
+            out[1] = TRACK_NO_START
+            return TRACK_NO_START
+        v = tracking_verdict(
+            out[0], self.p, self.R, self.cert_p, self.cert_R, dt,
+            s['translation_speed'], s['angular_speed'], s['certificate_length'],
+        )  # fmt: skip
+        out[2:7] = (v.margin, v.need_translation, v.need_rotation, v.dp, v.dtheta)
+        if v.certified or s['accept_uncertified']:
+            self.cert_p, self.cert_R = self.p.copy(), self.R.copy()
+        else:
+            self.p, self.R = self.cert_p.copy(), self.cert_R.copy()
+            self.lu_valid = False
+        code = TRACK_CERTIFIED if v.certified else TRACK_REFUSED
+        out[1] = code
+        return code
 
     def get_estimate(self) -> tuple[np.ndarray, np.ndarray]:
         return self.p.copy(), self.R.copy()
@@ -182,6 +243,7 @@ class NumpyBackend:
         if bad.size:
             self.bad_index = int(bad[0])
             return _dkc.ERR_NONPOSITIVE
+        self.tracking[0] = math.nan
         p, R = self.p.copy(), self.R.copy()
         if s['check_limits'] and np.any(
             (rho_m < g.leg_length_min - self.margin) | (rho_m > g.leg_length_max + self.margin)
@@ -251,7 +313,16 @@ class NumpyBackend:
             if s['certify']:
                 inv = _inverse_from_lu(self.lu, self.piv)
                 A0 = float(np.max(np.sum(np.abs(inv), axis=1)))
-                B0 = float(np.max(np.abs(lapack.dgetrs(self.lu, self.piv, err)[0])))
+                step = lapack.dgetrs(self.lu, self.piv, err)[0]
+                B0 = float(np.max(np.abs(step)))
+                self.tracking[0] = uniqueness_ball(
+                    inv,
+                    step,
+                    legs.lengths,
+                    self.radii,
+                    s['certificate_length'],
+                    _cert.curvature_terms(legs.directions, legs.platform_arms),
+                ).radius
                 radius = _radius_from_constants(A0, B0, legs.lengths, self.radii).radius
         # Commit, with one polar step against accumulated rounding: R ← R (3I − RᵀR)/2.
         self.p = p
@@ -266,6 +337,7 @@ class CompiledBackend:
     def __init__(self, geometry: HexapodGeometry, settings: dict) -> None:
         self.buf = _dkc.make_buffer(geometry, settings)
         self.output = self.buf[_dkc.OUT : _dkc.OUT + _dkc.OUT_LEN]
+        self.tracking = self.buf[_dkc.OUT_UNIQ : _dkc.OUT_UNIQ + _dkc.TRACK_LEN]
         home = leg_lengths(geometry, geometry.home_position, geometry.home_rotation)
         _dkc.warm_up(self.buf, home)
         self.kernel = _compiled_entry_point(_dkc.dk_solve, self.buf, home)
@@ -278,6 +350,18 @@ class CompiledBackend:
         self.buf[_dkc.EST : _dkc.EST + 3] = p
         self.buf[_dkc.EST + 3 : _dkc.EST + 12] = np.asarray(R, dtype=float).ravel()
         self.buf[_dkc.LU_VALID] = 0.0
+
+    def set_certified(self, p, R, valid: bool) -> None:
+        self.buf[_dkc.CERT : _dkc.CERT + 3] = p
+        self.buf[_dkc.CERT + 3 : _dkc.CERT + 12] = np.asarray(R, dtype=float).ravel()
+        self.buf[_dkc.CERT_VALID] = 1.0 if valid else 0.0
+
+    def get_certified(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        c = self.buf[_dkc.CERT : _dkc.CERT + 12]
+        return c[:3].copy(), c[3:].reshape(3, 3).copy(), bool(self.buf[_dkc.CERT_VALID])
+
+    def track(self, dt: float) -> int:
+        return _dkc.dk_track(self.buf, float(dt))
 
     def get_estimate(self) -> tuple[np.ndarray, np.ndarray]:
         e = self.buf[_dkc.EST : _dkc.EST + 12]
@@ -303,6 +387,17 @@ def _compiled_entry_point(dispatcher, buf: np.ndarray, sample: np.ndarray):
         return dispatcher
 
 
+@dataclasses.dataclass(frozen=True)
+class StartResult:
+    """The outcome of ``DirectKinematics.start``: certified, the continuation steps taken, the
+    fraction t of the way reached, and why it stopped."""
+
+    certified: bool
+    steps: int
+    t: float
+    reason: str
+
+
 class DirectKinematics:
     """Warm-started (quasi-)Newton direct kinematics of one robot; see the module docstring.
 
@@ -316,6 +411,11 @@ class DirectKinematics:
     every result. max_residual, max_translation_step, max_rotation_step, growth_limit : the
     divergence guard (defaults: the longest leg, the longest leg, 1 rad, 3). pivot_tolerance :
     the singular-Jacobian test on the LU pivots.
+    velocity_max : (6,) per-axis speed bounds of the platform (x, y, z m/s, rx, ry, rz rad/s),
+    the motion bound of the tracking-safety test (``track``, ``start``); None: no test.
+    certificate_length : s, m/rad, the metric (δp, s δθ) of the uniqueness ball (default:
+    ``certification.certificate_length`` at the home pose for ``velocity_max``).
+    accept_uncertified : a refused estimate still becomes the next test's reference.
 
     An instance owns its state and work buffer: one per thread (or per observer).
     """
@@ -338,6 +438,9 @@ class DirectKinematics:
         max_rotation_step: float = 1.0,
         pivot_tolerance: float = 1e-10,
         growth_limit: int = 3,
+        velocity_max=None,
+        certificate_length: float | None = None,
+        accept_uncertified: bool = False,
     ) -> None:
         if not isinstance(geometry, HexapodGeometry):
             raise TypeError(f'geometry: expected a HexapodGeometry, got {type(geometry).__name__}')
@@ -367,7 +470,19 @@ class DirectKinematics:
             'max_rotation_step': float(max_rotation_step),
             'pivot_tolerance': float(pivot_tolerance),
             'growth_limit': int(growth_limit),
+            'translation_speed': None,
+            'angular_speed': 0.0,
+            'accept_uncertified': bool(accept_uncertified),
         }
+        if velocity_max is not None:
+            settings['translation_speed'], settings['angular_speed'] = motion_bounds(velocity_max)
+        if certificate_length is None:
+            certificate_length = (
+                _cert.certificate_length(geometry, velocity_max)
+                if velocity_max is not None
+                else float(np.mean(np.linalg.norm(geometry.platform_points, axis=1)))
+            )
+        settings['certificate_length'] = float(certificate_length)
         for key in ('tolerance', 'max_residual', 'max_translation_step', 'max_rotation_step'):
             if not (math.isfinite(settings[key]) and settings[key] > 0.0):
                 raise ValueError(f'{key}: must be finite and > 0, got {settings[key]}')
@@ -378,6 +493,9 @@ class DirectKinematics:
             raise ValueError(f'refresh_ratio: must be in (0, 1], got {refresh_ratio}')
         if not (0.0 <= settings['pivot_tolerance'] < 1.0):
             raise ValueError(f'pivot_tolerance: must be in [0, 1), got {pivot_tolerance}')
+        s = settings['certificate_length']
+        if not (math.isfinite(s) and s > 0.0):
+            raise ValueError(f'certificate_length: must be finite and > 0 m/rad, got {s}')
         self.geometry = geometry
         self.settings = settings
         self.backend = backend
@@ -387,6 +505,11 @@ class DirectKinematics:
         out = self._impl.output
         self.output = out
         """(16,) float: p (3), R (9, row-major), iterations, residual, sign, certified radius."""
+        self.tracking = self._impl.tracking
+        """(8,) float: uniqueness radius (m, metric (δp, s δθ)) of the last solve, then of the
+        last ``track``: verdict code (``TRACK_*``), margin (m), the translation and rotation
+        requirements (m), the distance max_k |Δp_k| (m) and angle (rad) from the last certified
+        pose, dt (s)."""
         self.out_position = out[0:3]
         self.out_rotation = out[3:12].reshape(3, 3)
         if backend == 'compiled':
@@ -400,10 +523,114 @@ class DirectKinematics:
     # -- state -------------------------------------------------------------------------------
     def reset(self, position=None, rotation=None) -> None:
         """Cold start: the estimate becomes the home pose (or the given pose); the stored
-        Jacobian factorisation is dropped."""
+        Jacobian factorisation and the certified pose of the tracking test are dropped (the next
+        measurement needs ``start``)."""
         p = self.geometry.home_position if position is None else position
         R = self.geometry.home_rotation if rotation is None else rotation
-        self._impl.set_estimate(_check_position(p, 'position'), _check_rotation(R, 'rotation'))
+        p, R = _check_position(p, 'position'), _check_rotation(R, 'rotation')
+        self._impl.set_estimate(p, R)
+        self._impl.set_certified(p, R, False)
+
+    @property
+    def certificate_length(self) -> float:
+        """s, m/rad: the uniqueness ball and the tracking test use the metric (δp, s δθ)."""
+        return self.settings['certificate_length']
+
+    @property
+    def tracking_configured(self) -> bool:
+        """The tracking test runs (speed bounds given and ``certify``)."""
+        return self.settings['translation_speed'] is not None and self.settings['certify']
+
+    @property
+    def certified_pose(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(p (3,) m, R (3, 3), valid): the last certified pose, the tracking test's reference."""
+        return self._impl.get_certified()
+
+    @property
+    def out_uniqueness_radius(self) -> float:
+        return float(self.tracking[0])
+
+    @property
+    def out_verdict(self) -> int:
+        """The last ``track``'s verdict (``TRACK_*``)."""
+        v = self.tracking[1]
+        return int(v) if v == v else TRACK_OFF
+
+    @property
+    def out_certificate_margin(self) -> float:
+        return float(self.tracking[2])
+
+    def track(self, dt: float) -> int:
+        """The tracking-safety test of the last converged solve (Merlet §4.6.1.3, seed L2675):
+        is its uniqueness ball big enough to hold every pose the platform can have reached in the
+        ``dt`` seconds since the last certified pose, moving within ``velocity_max``?
+
+        Returns ``TRACK_CERTIFIED`` (the estimate becomes the reference of the next test),
+        ``TRACK_REFUSED`` (the estimate is dropped: the warm start goes back to the last certified
+        pose, unless ``accept_uncertified``), ``TRACK_NO_START`` (no certified pose yet: call
+        ``start``) or ``TRACK_OFF`` (no ``velocity_max``, or ``certify=False``). Call it only
+        after a converged solve. Details in ``tracking``.
+        """
+        dt = float(dt)
+        if not (math.isfinite(dt) and dt >= 0.0):
+            raise DKInputError(f'dt: must be finite and >= 0 s, got {dt}')
+        return self._impl.track(dt)
+
+    def start(self, leg_lengths, *, max_steps: int = 32) -> StartResult:
+        """Certified start (no certified pose yet): continue the solution from the current
+        estimate (after ``reset``, the home pose: the platform is taken to start in the assembly
+        mode of the home pose) along the straight path in leg space from the estimate's own leg
+        lengths to ``leg_lengths`` (6,) m, in steps each certified by the affine-covariant
+        Kantorovich theorem about the previous solution (``certification``): for every length
+        vector of the step there is one solution within ρ₊ of the previous one, so the solutions
+        form one continuous branch, and the Newton result must lie within ρ₊. Steps halve on
+        failure and double on success. On success the result is the estimate and the certified
+        pose; on failure nothing changes. The measurement itself is not tested against a motion
+        bound (there is no earlier sample)."""
+        rho_m = self._as_lengths(leg_lengths)
+        if rho_m.shape != (N_LEGS,) or not np.all(np.isfinite(rho_m)) or np.any(rho_m <= 0.0):
+            raise DKInputError(f'leg_lengths: expected {N_LEGS} finite values > 0, got {rho_m}')
+        g = self.geometry
+        length = self.certificate_length
+        p, R = self.estimate
+        p_start, R_start = p.copy(), R.copy()
+        rho0 = _ik_lengths(g, p, R)
+        t, step, steps, reason = 0.0, 1.0, 0, ''
+        while t < 1.0:
+            failed = ''
+            if steps >= max_steps:
+                failed = f'{max_steps} steps did not reach the lengths'
+            elif step < 1.0 / 4096:
+                failed = reason or 'the step size vanished'
+            if failed:
+                self._impl.set_estimate(p_start, R_start)
+                return StartResult(False, steps, t, failed)
+            t1 = min(1.0, t + step)
+            target = rho0 + t1 * (rho_m - rho0)
+            ball = uniqueness_certificate(g, p, R, target, length)
+            if not ball.certified:
+                step *= 0.5
+                reason = f'no uniqueness ball at t = {t:.4g} (h = {ball.h:.3g})'
+                continue
+            result = self.solve(target, p, R)
+            if not result.converged:
+                step *= 0.5
+                reason = f'Newton failed at t = {t1:.4g}: {result.reason}'
+                continue
+            w = log_so3(result.rotation @ R.T)
+            distance = max(
+                float(np.max(np.abs(result.position - p))), length * float(np.linalg.norm(w))
+            )
+            if not distance < ball.radius:
+                self._impl.set_estimate(p, R)
+                step *= 0.5
+                reason = f'the solution at t = {t1:.4g} left the uniqueness ball'
+                continue
+            p, R = result.position, result.rotation
+            t, steps = t1, steps + 1
+            step = min(1.0, 2.0 * step)
+        self._impl.set_certified(p, R, True)
+        return StartResult(True, steps, 1.0, 'certified start')
 
     @property
     def estimate(self) -> tuple[np.ndarray, np.ndarray]:
@@ -511,4 +738,5 @@ class DirectKinematics:
             assembly_mode_sign=int(out[14]),
             reason=REASONS[code],
             certified_radius=float(out[15]),
+            uniqueness_radius=float(self.tracking[0]),
         )

@@ -23,8 +23,10 @@ import numpy as np
 from numba import njit
 
 from hexapod_kinematics.primitives import (
+    cross,
     exp_left_at,
     inverse_jacobian_row,
+    log_so3,
     lu_factor6,
     lu_inverse6,
     lu_permute6,
@@ -79,7 +81,34 @@ OUT_LEN = 16
 U_INV = 224  # (6,) 1 / U_kk of the stored factors (multiplications in the solves)
 INV_L = 232  # (6, 6) L⁻¹ (certification scratch)
 INV = 268  # (6, 6) U⁻¹ L⁻¹ = (J⁻¹)⁻¹ with its columns permuted (certification scratch)
-SIZE = 304
+# The tracking-safety test (Merlet §4.6.1.3, seed L2675; ``certification`` module docstring).
+TRACK_V = 304  # (3,) per-axis translation speed bounds, m/s
+TRACK_W = 307  # bound on ‖Ω‖, rad/s
+P_LENGTH = 308  # certificate length s, m/rad (the metric Y = (q, s w) of the uniqueness ball)
+P_ACCEPT = 309  # 1: an uncertified estimate is kept as the new reference (else refused)
+P_TRACK = 310  # 1: the tracking test is configured (speed bounds given)
+CERT_VALID = 311  # 1: CERT holds a certified pose
+CERT = 312  # (12,) the last certified pose p, R (row-major)
+OUT_UNIQ = 324  # uniqueness radius about the last result, m in the metric Y (NaN: none)
+OUT_TRACK = 325  # verdict code of the last ``dk_track`` (TRACK_* below)
+OUT_MARGIN = 326  # radius − the larger requirement, m (metric Y)
+OUT_NEED_T = 327  # max_k (|Δp_k| + v_k dt), m
+OUT_NEED_W = 328  # s (angle + ω dt), m
+OUT_DP = 329  # max_k |Δp_k| from the last certified pose, m
+OUT_DTHETA = 330  # angle from the last certified pose, rad
+OUT_DT = 331  # dt of the test, s
+TRACK_LEN = 8  # OUT_UNIQ .. OUT_DT
+GAMMA = 332  # (6,) per-leg curvature bounds Γ_i (scratch)
+ROT = 338  # (9,) scratch rotation
+CURV = 347  # (6, 6) per leg: a, b, c, d of ``certification.curvature_terms``, k1, 2 k1/ρ0
+SIZE = 383
+
+# Tracking verdicts (``dk_track``).
+TRACK_CERTIFIED = 0
+TRACK_REFUSED = 1
+TRACK_NO_START = 2
+TRACK_OFF = 3
+TRACK_VERDICTS = ('certified', 'uncertified', 'no_start', 'off')
 
 # Return codes (>= 0: ``REASONS`` index; < 0: malformed input, the wrapper raises ValueError).
 CONVERGED = 0
@@ -94,6 +123,8 @@ ERR_NONPOSITIVE = -3
 
 SQRT3 = math.sqrt(3.0)
 ROW_SUM_P = 0.5 * (1.0 + SQRT3)
+UNIQUENESS_ITERATIONS = 3
+"""Evaluations of the uniqueness ball (``certification.UNIQUENESS_ITERATIONS``)."""
 """max over unit n and row j of Σ_k |δ_jk − n_j n_k| (certification module docstring)."""
 
 
@@ -185,9 +216,105 @@ def _second_derivative_bound(buf, H):
 
 
 @njit(cache=True, error_model='numpy')
+def _curvature_terms(buf):
+    """``certification.curvature_terms`` at the iterate (N_VEC, ARM) into CURV."""
+    for i in range(6):
+        nx, ny, nz = buf[N_VEC + 3 * i], buf[N_VEC + 3 * i + 1], buf[N_VEC + 3 * i + 2]
+        cx, cy, cz = buf[ARM + 3 * i], buf[ARM + 3 * i + 1], buf[ARM + 3 * i + 2]
+        b = 0.0
+        c = 0.0
+        for k in range(3):
+            vx, vy, vz = cross(
+                1.0 if k == 0 else 0.0, 1.0 if k == 1 else 0.0, 1.0 if k == 2 else 0.0, cx, cy, cz
+            )
+            nv = nx * vx + ny * vy + nz * vz
+            px, py, pz = vx - nx * nv, vy - ny * nv, vz - nz * nv
+            b += abs(px) + abs(py) + abs(pz)
+            c += math.sqrt(px * px + py * py + pz * pz)
+        nc = nx * cx + ny * cy + nz * cz
+        d = (
+            abs(cx * nx - nc) + abs(cy * ny - nc) + abs(cz * nz - nc)
+            + 2.0 * abs(0.5 * (cx * ny + nx * cy))
+            + 2.0 * abs(0.5 * (cx * nz + nx * cz))
+            + 2.0 * abs(0.5 * (cy * nz + ny * cz))
+        )  # fmt: skip
+        buf[CURV + i] = abs(nx) + abs(ny) + abs(nz)
+        buf[CURV + 6 + i] = b
+        buf[CURV + 12 + i] = c
+        buf[CURV + 18 + i] = d
+        k1 = SQRT3 * (1.0 + buf[B_NORM + i] * (1.0 / buf[P_LENGTH]))  # δ = k1 H
+        buf[CURV + 24 + i] = k1
+        buf[CURV + 30 + i] = 2.0 * k1 / buf[RHO + i]  # ε = (2 k1/ρ0) H
+
+
+@njit(cache=True, error_model='numpy')
+def _rho_plus(buf, alpha, H):
+    """(ρ₊, ρ₋, ω0) of the uniqueness ball on D = {‖Y‖∞ ≤ H} (``certification._rho_plus``):
+    Γ_i(H) per leg into GAMMA, ω0 = max_r Σ_i |M_ri| Γ_i with M's w rows times s; NaN when
+    h = α ω0 > 1/2. Needs INV (``_certify``), RHO and CURV."""
+    s = buf[P_LENGTH]
+    inv_s = 1.0 / s
+    inv_s2 = inv_s * inv_s
+    theta = SQRT3 * H * inv_s
+    e = math.exp(theta)
+    em1 = math.expm1(theta)
+    for i in range(6):
+        rb = buf[B_NORM + i]
+        g = rb * e
+        eta = rb * em1
+        delta = buf[CURV + 24 + i] * H
+        eps = buf[CURV + 30 + i] * H
+        rho_min = buf[RHO + i] - delta
+        kappa = 2.0 * eps * g + eta
+        if rho_min > 0.0:
+            inv = 1.0 / rho_min
+            a = buf[CURV + i] + SQRT3 * eps
+            c = buf[CURV + 12 + i] + 3.0 * kappa
+            buf[GAMMA + i] = (
+                (1.0 + a * a) * inv
+                + 2.0 * (buf[CURV + 6 + i] + 3.0 * SQRT3 * kappa) * inv_s * inv
+                + (buf[CURV + 18 + i] + 9.0 * (eps * g + eta) + c * c * inv) * inv_s2
+            )
+        else:
+            buf[GAMMA + i] = math.inf
+    # INV is (J⁻¹)⁻¹ with its columns permuted: pair it with the permuted Γ.
+    lu_permute6(buf, PIV, buf, GAMMA)
+    omega0 = 0.0
+    for i in range(6):
+        scale = 1.0 if i < 3 else s
+        acc = 0.0
+        for j in range(6):
+            acc += abs(buf[INV + 6 * i + j]) * scale * buf[GAMMA + j]
+        if acc > omega0:
+            omega0 = acc
+    h = alpha * omega0
+    if not (h <= 0.5):
+        return math.nan, math.nan, omega0
+    root = math.sqrt(1.0 - 2.0 * h)
+    return (1.0 + root) / omega0, (1.0 - root) / omega0, omega0
+
+
+@njit(cache=True, error_model='numpy')
+def _uniqueness_radius(buf, alpha):
+    """Uniqueness radius about the iterate (``certification.uniqueness_ball``): the
+    affine-covariant Kantorovich ball in the metric Y = (q, s w), α the scaled Newton step."""
+    best = math.nan
+    H = _rho_plus(buf, alpha, 0.0)[0]
+    for _ in range(UNIQUENESS_ITERATIONS):
+        if not (H == H and H > 0.0):
+            break
+        outer, inner, _omega0 = _rho_plus(buf, alpha, H)
+        if outer == outer and inner <= H and not (min(outer, H) <= best):
+            best = min(outer, H)
+        H = math.sqrt(H * outer)  # the geometric mean: H ← ρ₊(H) would oscillate
+    return best
+
+
+@njit(cache=True, error_model='numpy')
 def _certify(buf):
-    """Kantorovich radius at the iterate (``certification._radius_from_constants``). Needs the
-    factorisation at the iterate in LU and the residual in ERR."""
+    """Kantorovich radius at the iterate (``certification._radius_from_constants``), and the
+    uniqueness radius into OUT_UNIQ. Needs the factorisation at the iterate in LU and the
+    residual in ERR."""
     lu_inverse6(buf, LU, buf, U_INV, buf, INV_L, buf, INV)
     # A0 = ‖(J⁻¹)⁻¹‖∞: the column permutation P does not change row sums.
     A0 = 0.0
@@ -197,17 +324,30 @@ def _certify(buf):
             r += abs(buf[INV + 6 * i + j])
         if r > A0:
             A0 = r
-    # B0 = ‖(J⁻¹)⁻¹ ERR‖∞ = ‖INV · (P ERR)‖∞.
+    # B0 = ‖(J⁻¹)⁻¹ ERR‖∞ = ‖INV · (P ERR)‖∞; α = the same with the w rows times s.
     for i in range(6):
         buf[TMP + i] = buf[ERR + i]
     lu_permute6(buf, PIV, buf, TMP)
     B0 = 0.0
+    alpha = 0.0
     for i in range(6):
         r = 0.0
         for j in range(6):
             r += buf[INV + 6 * i + j] * buf[TMP + j]
         if abs(r) > B0:
             B0 = abs(r)
+        a = abs(r) * (1.0 if i < 3 else buf[P_LENGTH])
+        if a > alpha:
+            alpha = a
+    _curvature_terms(buf)
+    buf[OUT_UNIQ] = _uniqueness_radius(buf, alpha)
+    return _convergence_radius(buf, A0, B0)
+
+
+@njit(cache=True, error_model='numpy')
+def _convergence_radius(buf, A0, B0):
+    """Newton's certified convergence radius from A0, B0 and C(H) (the module docstring of
+    ``certification``); NaN when a condition fails."""
     gamma = 6.0 * _second_derivative_bound(buf, 0.0)
     h = A0 * gamma * B0
     if not (h <= 0.5):
@@ -282,6 +422,7 @@ def dk_solve(buf, rho_m):
         if r <= 0.0:
             buf[OUT_BAD] = i
             return ERR_NONPOSITIVE
+    buf[OUT_UNIQ] = math.nan
     for k in range(12):
         buf[X + k] = buf[EST + k]
     if buf[P_CHECK_LIMITS] != 0.0:
@@ -362,6 +503,63 @@ def dk_solve(buf, rho_m):
 
 
 @njit(cache=True, error_model='numpy')
+def dk_track(buf, dt):
+    """The tracking-safety test (Merlet §4.6.1.3, seed L2675) of the last converged result, taken
+    ``dt`` s after the last certified pose (``certification.tracking_verdict``): certified when
+    the uniqueness ball about the result contains every pose the platform can have reached.
+
+    A certified result (or any, with P_ACCEPT) becomes the reference of the next test; a refused
+    one is dropped: the warm start goes back to the last certified pose and its factorisation is
+    discarded, so a wrong assembly mode never seeds the next solve. Returns a ``TRACK_*`` code.
+    """
+    buf[OUT_DT] = dt
+    for k in range(OUT_MARGIN, OUT_DT):
+        buf[k] = math.nan
+    if buf[P_TRACK] == 0.0 or buf[P_CERTIFY] == 0.0:
+        buf[OUT_TRACK] = TRACK_OFF
+        return TRACK_OFF
+    if buf[CERT_VALID] == 0.0:
+        buf[OUT_TRACK] = TRACK_NO_START
+        return TRACK_NO_START
+    dp = 0.0
+    need_t = 0.0
+    for k in range(3):
+        d = abs(buf[EST + k] - buf[CERT + k])
+        if d > dp:
+            dp = d
+        need = d + buf[TRACK_V + k] * dt
+        if need > need_t:
+            need_t = need
+    # angle(R R₀ᵀ): the norm of the log of the relative rotation.
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for m in range(3):
+                acc += buf[EST + 3 + 3 * i + m] * buf[CERT + 3 + 3 * j + m]
+            buf[ROT + 3 * i + j] = acc
+    wx, wy, wz = log_so3(buf[ROT : ROT + 9].reshape((3, 3)))
+    dtheta = math.sqrt(wx * wx + wy * wy + wz * wz)
+    need_w = buf[P_LENGTH] * (dtheta + buf[TRACK_W] * dt)
+    margin = buf[OUT_UNIQ] - max(need_t, need_w)
+    certified = margin > 0.0
+    buf[OUT_MARGIN] = margin
+    buf[OUT_NEED_T] = need_t
+    buf[OUT_NEED_W] = need_w
+    buf[OUT_DP] = dp
+    buf[OUT_DTHETA] = dtheta
+    if certified or buf[P_ACCEPT] != 0.0:
+        for k in range(12):
+            buf[CERT + k] = buf[EST + k]
+    else:
+        for k in range(12):
+            buf[EST + k] = buf[CERT + k]
+        buf[LU_VALID] = 0.0
+    code = TRACK_CERTIFIED if certified else TRACK_REFUSED
+    buf[OUT_TRACK] = code
+    return code
+
+
+@njit(cache=True, error_model='numpy')
 def dk_twist(buf, rho_dot, out):
     """Platform twist [V_C, Ω] from leg rates with the factorisation of J⁻¹ at the last converged
     result (``dk_solve`` leaves it there): W = (J⁻¹)⁻¹ ρ̇. Returns False without a valid one."""
@@ -392,6 +590,26 @@ def dk_solve_stream(buf, rho_stream, out_iterations, out_poses):
             out_poses[k, j] = buf[OUT + j]
 
 
+@njit(cache=True, error_model='numpy')
+def dk_track_stream(buf, rho_stream, dt, out_codes, out_tracking):
+    """``dk_solve`` then ``dk_track`` over a (K, 6) stream sampled every ``dt`` s (benchmarks and
+    tests): out_codes (K, 2) int64 (solve reason, verdict, −1 when not solved), out_tracking
+    (K, TRACK_LEN) the tracking outputs. The dt of a test is the time since the last certified
+    pose (a refused sample adds its dt to the next test's)."""
+    elapsed = dt
+    for k in range(rho_stream.shape[0]):
+        code = dk_solve(buf, rho_stream[k])
+        out_codes[k, 0] = code
+        verdict = -1
+        if code == CONVERGED:
+            verdict = dk_track(buf, elapsed)
+        out_codes[k, 1] = verdict
+        for j in range(TRACK_LEN):
+            out_tracking[k, j] = buf[OUT_UNIQ + j]
+        elapsed = dt if verdict in (TRACK_CERTIFIED, TRACK_OFF) else elapsed + dt
+    return 0
+
+
 def make_buffer(geometry, settings: dict) -> np.ndarray:
     """The kernel's buffer for ``geometry`` (a ``HexapodGeometry``) and the solver ``settings``
     (keys as in ``DirectKinematics``); the estimate is the home pose, no factorisation yet."""
@@ -416,6 +634,14 @@ def make_buffer(geometry, settings: dict) -> np.ndarray:
     buf[P_GROWTH] = settings['growth_limit']
     buf[EST : EST + 3] = geometry.home_position
     buf[EST + 3 : EST + 12] = np.asarray(geometry.home_rotation, dtype=float).ravel()
+    track = settings.get('translation_speed') is not None
+    buf[P_TRACK] = 1.0 if track else 0.0
+    if track:
+        buf[TRACK_V : TRACK_V + 3] = settings['translation_speed']
+        buf[TRACK_W] = settings['angular_speed']
+    buf[P_LENGTH] = settings['certificate_length']
+    buf[P_ACCEPT] = 1.0 if settings.get('accept_uncertified') else 0.0
+    buf[OUT_UNIQ : OUT_UNIQ + TRACK_LEN] = math.nan
     return buf
 
 
@@ -423,3 +649,4 @@ def warm_up(buf: np.ndarray, leg_lengths: np.ndarray) -> None:
     """Compile (or load from numba's cache) the kernels on a scratch copy of ``buf``."""
     scratch = buf.copy()
     dk_solve(scratch, np.ascontiguousarray(leg_lengths, dtype=float))
+    dk_track(scratch, 1e-3)

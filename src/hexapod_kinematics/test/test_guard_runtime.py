@@ -187,6 +187,35 @@ def test_measured_pose_in_its_stop_band_stops_the_platform(left):
     assert ok, why
 
 
+def test_an_estimate_refused_by_the_observer_stops_and_reset_waits_for_a_certified_one(config):
+    """observer/status 'uncertified' (the estimate withheld): the guard brakes to a stop within
+    limits, the fault names the observer, and reset is refused until the observer certifies
+    again."""
+    h = config.geometry.home_position
+    guard = RuntimeGuard(config, initial=_rest(h))
+    W = np.array([0.01, 0.0, 0.0, 0, 0, 0])
+    refs = [_constant_twist(h, np.eye(3), W, (k + 1) * DT) for k in range(300)]
+    why = 'estimate not certified: uniqueness radius 0.0012 mm; needed 0.1800 mm'
+    outs, states = [], []
+    for k, ref in enumerate(refs):
+        out, st = guard.update((k + 1) * DT, ref, None, why if k >= 50 else None)
+        outs.append(out)
+        states.append(st)
+    assert not states[49].latched and states[50].latched
+    fault = states[50].fault
+    assert fault.source == 'observer' and fault.label == 'pose_estimate' and why in fault.message
+    assert states[-1].mode == 'stopped'
+    _check_outputs(config, outs)
+    hold = states[-1].brake.end()
+    t = 0.4
+    guard.update(t, _rest(hold.position), None, why)
+    ok, reason = guard.reset(t)
+    assert not ok and 'observer refuses its estimate' in reason and why in reason
+    guard.update(t + DT, _rest(hold.position), (hold.position, hold.rotation), None)
+    ok, reason = guard.reset(t + DT)
+    assert ok, reason
+
+
 @pytest.mark.parametrize(
     ('bad', 'source'),
     [

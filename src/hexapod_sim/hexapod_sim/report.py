@@ -19,7 +19,9 @@ table):
 - Leg forces: max |effort| of ``legs/effort_command`` (commanded) and of ``legs/joint_states``
   (applied by the plant), N.
 - Direct kinematics: mean/max ``iterations`` and max ``residual`` from ``observer/status``
-  (DiagnosticStatus values).
+  (DiagnosticStatus values); the certificate (Merlet §4.6.1.3): the solves it covered
+  (Σ ``window_solves``), how many it refused (Σ ``window_uncertified``, plus a start that could
+  not be certified) and its smallest margin (min ``window_certificate_margin_min``, m).
 - Loop timing: the last plant status on ``/diagnostics`` that carries ``latency_p50_us``:
   ``latency_p50_us``, ``latency_p99_us``, ``deadline_misses``, ``ticks``,
   ``misses_outside_stalls``.
@@ -102,6 +104,9 @@ class RunSeries:
     applied: ForceSeries
     dk_iterations: np.ndarray  # (M,) float
     dk_residual: np.ndarray  # (M,) float
+    dk_solves: int | None  # Σ window_solves (None: no observer/status with it)
+    dk_uncertified: int | None  # estimates the certificate refused
+    dk_margin_min: float | None  # m, the certificate's smallest margin
     plant_status: dict[str, str] | None
     warnings: list[str] = field(default_factory=list)
 
@@ -175,6 +180,8 @@ def read_series(path: str | Path, namespace: str = 'hexapod') -> RunSeries:
         js_topic = topic_name(namespace, 'legs/joint_states')
         applied = _forces(reader, js_topic) if js_topic in topics else ForceSeries.empty()
         iterations, residual = [], []
+        solves = uncertified = None
+        margin = math.inf
         obs_topic = topic_name(namespace, 'observer/status')
         if obs_topic in topics:
             for _, st in decoded_messages(reader, obs_topic):
@@ -183,6 +190,15 @@ def read_series(path: str | Path, namespace: str = 'hexapod') -> RunSeries:
                     iterations.append(_number(values['iterations']))
                 if 'residual' in values:
                     residual.append(_number(values['residual']))
+                if 'window_uncertified' in values:
+                    solves = (solves or 0) + int(_number(values.get('window_solves', '0')))
+                    refused = int(_number(values['window_uncertified']))
+                    if values.get('certificate') == 'no_start':
+                        refused += 1
+                    uncertified = (uncertified or 0) + refused
+                    m = _number(values.get('window_certificate_margin_min', 'nan'))
+                    if math.isfinite(m):
+                        margin = min(margin, m)
         plant_status = None
         if '/diagnostics' in topics:
             for _, arr in decoded_messages(reader, '/diagnostics'):
@@ -203,6 +219,9 @@ def read_series(path: str | Path, namespace: str = 'hexapod') -> RunSeries:
             applied=applied,
             dk_iterations=np.asarray(iterations, float),
             dk_residual=np.asarray(residual, float),
+            dk_solves=solves,
+            dk_uncertified=uncertified,
+            dk_margin_min=margin if math.isfinite(margin) else None,
             plant_status=plant_status,
             warnings=[str(w.message) for w in caught],
         )
@@ -297,6 +316,9 @@ def metrics_from_series(series: RunSeries) -> dict[str, Any]:
         'dk_iterations_mean': float(np.mean(it)) if len(it) else None,
         'dk_iterations_max': _max(it),
         'dk_residual_max': _max(res),
+        'dk_solves': series.dk_solves,
+        'dk_uncertified': series.dk_uncertified,
+        'dk_certificate_margin_min_m': series.dk_margin_min,
         'latency_p50_us': _status_number(st, 'latency_p50_us'),
         'latency_p99_us': _status_number(st, 'latency_p99_us'),
         'deadline_misses': misses,
@@ -326,6 +348,8 @@ TABLE_ROWS = (
     ('DK iterations mean', 'dk_iterations_mean', '', '.2f'),
     ('DK iterations max', 'dk_iterations_max', '', '.0f'),
     ('DK residual max', 'dk_residual_max', '', '.3e'),
+    ('DK estimates refused by the certificate', 'dk_uncertified', '', 'd'),
+    ('DK certificate margin min', 'dk_certificate_margin_min_m', 'm', '.3e'),
     ('loop latency p50', 'latency_p50_us', 'us', '.1f'),
     ('loop latency p99', 'latency_p99_us', 'us', '.1f'),
     ('deadline misses', 'deadline_misses', '', 'd'),

@@ -4,7 +4,8 @@ Inputs, all stamped with plant ticks: ``platform/pose_estimate`` + ``platform/tw
 (dk_observer), ``platform/reference_safe`` (guard), ``legs/joint_states`` (plant; used by the
 watchdog and by ``hold``). Output: ``legs/effort_command`` (JointState effort, N), stamped with
 the measurement it answers, and ``controller/status``. ``controller/reset`` (std_srvs/Trigger)
-leaves a watchdog hold once the inputs are fresh.
+leaves a watchdog hold once the inputs are fresh. ``observer/status`` (dk_observer): an estimate
+withheld because its certificate refused it (reason ``uncertified``) holds the legs at once.
 
 A thin shell: which tick to answer with which inputs, the watchdog and the modes are
 ``servo_loop.ServoLoop``; the control law is ``computed_torque.ComputedTorqueController``; a
@@ -183,6 +184,9 @@ class ControllerNode(Node):
         ):
             qos = self.reference_qos if topic == 'platform/reference_safe' else self.loop_qos
             self.create_subscription(msg_type, topic, callback, qos, raw=True)
+        self.create_subscription(
+            DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS
+        )
         self.create_service(Trigger, 'controller/reset', self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
 
@@ -215,6 +219,25 @@ class ControllerNode(Node):
             self.pub.publish(again)
             return
         self._send(self.loop.twist(stamp, twist))
+
+    def on_observer_status(self, msg: DiagnosticStatus) -> None:
+        """dk_observer withheld an estimate its certificate refused: hold at once."""
+        if msg.level != DiagnosticStatus.ERROR:
+            return
+        values = cv.status_values(msg)
+        if values.get('reason') != 'uncertified':
+            return
+        try:
+            stamp = int(values.get('stamp_ns', ''))
+        except ValueError:
+            self._reject(f'observer/status without a stamp: {msg.message}')
+            return
+        reason = self.loop.hold_reason
+        command = self.loop.estimate_refused(stamp, msg.message)
+        if self.loop.hold_reason and self.loop.hold_reason != reason:
+            self.get_logger().error(f'holding the legs: {self.loop.hold_reason}')
+            self._publish_status(stamp)
+        self._send(command)
 
     def on_joint_states(self, data: bytes) -> None:
         try:

@@ -34,10 +34,15 @@ rate the gap is one period). A reference that decelerates into a limit harder th
 brake (η·leg_acceleration_max) would is refused although it would have stopped in time: a
 conservative false stop, not a safety gap. Leg inertia is not in the force estimate.
 
+An estimate the observer refused (its certificate could not exclude another assembly mode, so
+the measured pose is not known: ``update(..., estimate_fault=why)``) is a fault too: the guard
+stops, source ``observer``.
+
 Faults latch. ``reset(t)`` is accepted only once the platform is at rest on the hold pose and the
 condition has cleared: the hold pose is inside every layer, the last measured pose (if any) is
-outside its stop band, and the latest reference received since the fault passes every layer, is at
-rest (within ``resume_*_tolerance``) and coincides with the hold pose (so resuming cannot jump).
+outside its stop band, the observer certifies its estimate again, and the latest reference
+received since the fault passes every layer, is at rest (within ``resume_*_tolerance``) and
+coincides with the hold pose (so resuming cannot jump).
 """
 
 from __future__ import annotations
@@ -76,7 +81,8 @@ STOPPED = 'stopped'
 class Fault:
     """Why the guard stopped. source: 'reference' (a layer violated), 'stop_band' (a reference
     whose brake would not stay inside a layer), 'measured' (the measured pose in its stop band),
-    'continuity' (a reference that jumps), 'input' (malformed reference or time)."""
+    'continuity' (a reference that jumps), 'input' (malformed reference or time), 'observer'
+    (the pose estimate was refused by its certificate)."""
 
     source: str
     layer: str
@@ -199,6 +205,7 @@ class RuntimeGuard:
         self._ref_since_fault: tuple[float, PathSample, bool, str] | None = None
         self._measured_ok = True
         self._measured_reason = ''
+        self._estimate_fault = ''
         if initial is not None:
             p, R, _, _ = _as_arrays(initial)
             status, first_v, _ = self._ev.runtime_check(p, R, self._zero6, self._zero6)
@@ -321,12 +328,18 @@ class RuntimeGuard:
 
     # ------------------------------------------------------------------ the cycle
     def update(
-        self, t: float, reference: PathSample | None = None, measured_pose=None
+        self,
+        t: float,
+        reference: PathSample | None = None,
+        measured_pose=None,
+        estimate_fault: str | None = None,
     ) -> tuple[PathSample | None, GuardState]:
         """One guard cycle at time ``t`` (s).
 
         ``reference``: the trajectory's PathSample for time ``t`` (or None if none arrived);
-        ``measured_pose``: (position, quaternion or rotation) or a PathSample, the observer's pose.
+        ``measured_pose``: (position, quaternion or rotation) or a PathSample, the observer's pose;
+        ``estimate_fault``: why the observer refused its latest estimate (None or '' while it
+        certifies them): a fault, and a condition ``reset`` waits on.
         Returns (safe_reference, state): the reference itself while passing; the braking or hold
         sample at ``t`` while braking or stopped; None when there is nothing new to send (no
         reference while passing, or no safe pose known yet).
@@ -346,6 +359,15 @@ class RuntimeGuard:
             )
             t = self._t_prev if math.isfinite(self._t_prev) else 0.0
         self._t_prev = t
+
+        self._estimate_fault = estimate_fault or ''
+        if self._estimate_fault:
+            fault = fault or Fault.input(
+                'pose_estimate',
+                t,
+                f'pose estimate refused by the observer: {self._estimate_fault}',
+                source='observer',
+            )
 
         measured_report = None
         if measured_pose is not None:
@@ -456,6 +478,12 @@ class RuntimeGuard:
                 return False, f'the hold pose is not safe: {rep.describe()}'
         if not self._measured_ok:
             return False, f'condition not cleared: {self._measured_reason}'
+        if self._estimate_fault:
+            return (
+                False,
+                f'condition not cleared: the observer refuses its estimate '
+                f'({self._estimate_fault})',
+            )
         if self._ref_since_fault is None:
             return False, 'no reference received since the fault: send one at the hold pose'
         t_ref, ref, ok, reason = self._ref_since_fault

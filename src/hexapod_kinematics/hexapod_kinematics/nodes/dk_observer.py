@@ -2,10 +2,23 @@
 
 Event-driven on ``legs/joint_states``: each measurement is answered by ``platform/pose_estimate``
 and ``platform/twist_estimate`` with the measurement's stamp. ``observer/status`` carries the
-iterations, residual, certified radius, assembly-mode sign and the reason of any failure; it is
-published at ``status_period`` (sim time) and at once on every change of verdict. A measurement
-with wrong joint names or sizes, NaN, a stamp older than the last one, or one that is stale
-against the node's clock gets a status and no pose; the node keeps running.
+iterations, residual, certified radius, assembly-mode sign, the certificate's verdict and the
+reason of any failure; it is published at ``status_period`` (sim time) and at once on every
+change of verdict. A measurement with wrong joint names or sizes, NaN, a stamp older than the
+last one, or one that is stale against the node's clock gets a status and no pose; the node keeps
+running.
+
+The certificate decides (Merlet §4.6.1.3-4, seed L2675; ``hexapod_kinematics.certification``):
+an estimate is *certified* when its ball of guaranteed uniqueness contains the last certified pose
+plus the largest motion possible since then (``observer.velocity_max`` times the time between
+the stamps), so no other assembly mode can be the platform's pose. The first measurement is
+certified by continuation from the home pose (``DirectKinematics.start``). What an uncertified
+estimate does is ``observer.uncertified``: ``hold`` (default) withholds it (no pose, no twist)
+and publishes an ERROR status with reason ``uncertified``, on which the controller holds the
+legs and the guard stops; ``publish`` sends it with a WARN status (and tracks on from it).
+Refusals go on until an estimate is certified again; ``observer/reset`` (std_srvs/Trigger)
+certifies afresh from the start assumption (continuation from the home pose at the next
+measurement), the operator's way back after a long loss of samples.
 
 The readings are sensor values: with a calibrated preset (``geometry.leg_offsets``,
 ``geometry.sensor_gains``) they become leg lengths gain · reading + offset (rates: gain · rate)
@@ -21,12 +34,17 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from hexapod_kinematics.direct_kinematics import (
     BACKENDS,
     CONVERGED,
     METHODS,
     REASONS,
+    TRACK_CERTIFIED,
+    TRACK_NO_START,
+    TRACK_OFF,
+    TRACK_REFUSED,
     DirectKinematics,
 )
 from hexapod_kinematics.dk_compiled import ERR_NONPOSITIVE
@@ -34,7 +52,12 @@ from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros import loop_kernels as lk
 from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
-from hexapod_kinematics.ros.params import declare, declare_robot, declare_timing_mode
+from hexapod_kinematics.ros.params import (
+    ConfigError,
+    declare,
+    declare_robot,
+    declare_timing_mode,
+)
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
 from hexapod_kinematics.ros.tap import LoopPublisher
 
@@ -46,6 +69,33 @@ class DirectKinematicsObserver(Node):
         super().__init__('dk_observer', **kwargs)
         self.preset = declare_robot(self)
         self.loop_qos = loop_subscription_qos(declare_timing_mode(self))
+        motion = (self.preset.raw.get('motion') or {}).get('velocity_max')
+        velocity_max = declare(
+            self,
+            'observer.velocity_max',
+            [float(x) for x in motion] if motion is not None else [0.0] * 6,
+            "the platform's largest speed per axis, x, y, z (m/s), rx, ry, rz (rad/s): the "
+            "certificate's motion bound (default: the preset's motion.velocity_max)",
+        )
+        if len(velocity_max) != 6 or not all(math.isfinite(v) and v >= 0 for v in velocity_max):
+            raise ConfigError(f'observer.velocity_max: 6 finite values >= 0, got {velocity_max}')
+        length = declare(
+            self,
+            'observer.certificate_length',
+            0.0,
+            'metric of the uniqueness ball (dp, s dtheta): s in m/rad (0: chosen at the home '
+            'pose for observer.velocity_max)',
+            0.0,
+            100.0,
+        )
+        self.uncertified = declare(
+            self,
+            'observer.uncertified',
+            'hold',
+            "an estimate the certificate refuses: 'hold' (withheld; the controller holds, the "
+            "guard stops) or 'publish' (sent with a WARN status)",
+            choices=('hold', 'publish'),
+        )
         self.solver = DirectKinematics(
             self.preset.geometry,
             tolerance=declare(
@@ -74,9 +124,19 @@ class DirectKinematicsObserver(Node):
                 choices=BACKENDS,
             ),
             certify=declare(
-                self, 'observer.certify', True, 'compute the Kantorovich radius of every estimate'
+                self,
+                'observer.certify',
+                True,
+                'certify every estimate (Kantorovich radii and the tracking test; false: off)',
             ),
+            velocity_max=velocity_max,
+            certificate_length=length if length > 0.0 else None,
+            accept_uncertified=self.uncertified == 'publish',
         )
+        if motion is None and self.solver.settings['certify'] and not any(velocity_max):
+            raise ConfigError(
+                'observer.velocity_max: the preset has no motion.velocity_max; give the bound'
+            )
         self.stale_timeout_ns = int(
             1e9
             * declare(
@@ -103,10 +163,14 @@ class DirectKinematicsObserver(Node):
         self.sensor_model = None if g.identity_sensors else g
         self.lengths = np.zeros(6)
         self.rates = np.zeros(6)
-        self._last = np.full(1, -1, dtype=np.int64)  # the last converged stamp (the kernel's)
+        # The kernel's stamps: the last solved and the last certified measurement (ns).
+        self._last = np.full(2, -1, dtype=np.int64)
+        self.tracked = self.solver.tracking_configured
         self.log = ThrottledLog(self)
         self.last_status_ns = -(1 << 62)
         self.last_level = ''
+        self.last_reason = ''
+        self.start_failed = ''  # why the certified start failed (latched until observer/reset)
         self.window = _Window()
         self.writer = cv.PoseWriter()
         self.twist = np.zeros(6)
@@ -131,14 +195,18 @@ class DirectKinematicsObserver(Node):
         self.create_subscription(
             JointState, 'legs/joint_states', self.on_joint_states, self.loop_qos, raw=True
         )
+        self.create_service(Trigger, 'observer/reset', self.on_reset)
 
     def on_joint_states(self, data: bytes) -> None:
         if not self.clocked and self.sensor_model is None:  # the whole tick, one compiled call
             code, stamp = self._observe(lk.as_bytes_view(data), *self._observe_args)
-            if code == CONVERGED:
+            if code == CONVERGED or code == lk.UNCERTIFIED_KEPT:
                 self.pose_pub.publish(bytes(self._pose.buf))
                 self.twist_pub.publish(bytes(self._twist.buf))
                 self._converged(stamp)
+                return
+            if code == lk.UNCERTIFIED:
+                self._refused(stamp)
                 return
             if code == lk.OUT_OF_ORDER:
                 self._fail(
@@ -148,10 +216,10 @@ class DirectKinematicsObserver(Node):
             if code >= 0:  # the solve failed
                 self._fail(stamp, REASONS[code], f'direct kinematics failed: {REASONS[code]}')
                 return
-            if code not in (lk.LAYOUT, lk.NON_FINITE, ERR_NONPOSITIVE):
+            if code not in (lk.LAYOUT, lk.NON_FINITE, ERR_NONPOSITIVE, lk.NO_START):
                 self._fail(self.last_stamp, 'rejected', f'bad measurement (code {code})')
                 return
-        self._observe_generic(data)  # another layout, or why it is refused, or sim time
+        self._observe_generic(data)  # another layout, why it is refused, the start, sim time
 
     def _observe_generic(self, data: bytes) -> None:
         try:
@@ -176,11 +244,36 @@ class DirectKinematicsObserver(Node):
         if self.sensor_model is not None:  # readings -> lengths |A_i B_i| (calibrated preset)
             lengths = self.sensor_model.lengths_from_readings(lengths, self.lengths)
             rates = self.sensor_model.rates_from_readings(rates, self.rates)
+        if self.tracked and not self.solver.certified_pose[2]:
+            if not self.start_failed:
+                start = self.solver.start(lengths, max_steps=256)
+                if not start.certified:  # latched: a retry costs up to 256 steps
+                    self.start_failed = (
+                        f'estimate not certified: no certified start from the home pose '
+                        f'({start.reason}; {start.steps} steps, t = {start.t:.3g}); '
+                        f'observer/reset tries again'
+                    )
+            if self.start_failed:
+                self.last_stamp = stamp
+                self.window.failures += 1
+                self.log('warning', self.start_failed)
+                if self.last_reason != 'uncertified' or (
+                    stamp - self.last_status_ns >= self.status_period_ns
+                ):
+                    self._publish_status(stamp, 'ERROR', self.start_failed, None, 'uncertified')
+                return
+            self._last[1] = stamp  # the start is the tracking test's first reference
         code = self.solver.solve_into(lengths)
         if code != CONVERGED:
             self._fail(stamp, REASONS[code], f'direct kinematics failed: {REASONS[code]}')
             return
         self.last_stamp = stamp
+        if self.tracked:
+            verdict = self.solver.track((stamp - int(self._last[1])) * 1e-9)
+            if verdict == TRACK_REFUSED and self.uncertified == 'hold':
+                self._refused(stamp)
+                return
+            self._last[1] = stamp
         self.solver.twist_into(rates, self.twist)
         self.pose_pub.publish(
             self.writer.pose_bytes(stamp, self.solver.out_position, self.solver.out_rotation)
@@ -199,8 +292,59 @@ class DirectKinematicsObserver(Node):
 
     def _converged(self, stamp: int) -> None:
         self.window.add(self.solver)
+        verdict = self.solver.out_verdict if self.tracked else TRACK_OFF
+        if verdict == TRACK_REFUSED:  # observer.uncertified = publish: sent, with a warning
+            self.window.uncertified += 1
+            self.log('warning', self._why_uncertified())
+            if self.last_level != 'WARN' or stamp - self.last_status_ns >= self.status_period_ns:
+                self._publish_status(
+                    stamp, 'WARN', self._why_uncertified(), self.solver, 'uncertified'
+                )
+            return
         if self.last_level != 'OK' or stamp - self.last_status_ns >= self.status_period_ns:
             self._publish_status(stamp, 'OK', 'converged', self.solver)
+
+    def _refused(self, stamp: int) -> None:
+        """The certificate refused the estimate of ``stamp``: withheld (observer.uncertified =
+        hold); the ERROR status names why, and the controller and the guard act on it. Published
+        at once on the first refusal, then at ``status_period`` while the refusals last."""
+        self.window.add(self.solver)
+        self.window.uncertified += 1
+        self.window.failures += 1
+        message = self._why_uncertified()
+        self.log('warning', message)
+        if self.last_reason != 'uncertified' or (
+            stamp - self.last_status_ns >= self.status_period_ns
+        ):
+            self._publish_status(stamp, 'ERROR', message, self.solver, 'uncertified')
+
+    def on_reset(self, _request, response):
+        """Certify again from the start assumption (the platform in the assembly mode of the home
+        pose): the next measurement runs the continuation from the home pose (``start``)."""
+        was = self.solver.certified_pose[2]
+        self.solver.reset()
+        self.start_failed = ''
+        response.success = True
+        response.message = (
+            'the next measurement is certified by continuation from the home pose'
+            + ('' if was else ' (no certified pose was held)')
+        )
+        return response
+
+    def _why_uncertified(self) -> str:
+        t = self.solver.tracking
+        s = self.solver.certificate_length
+        radius, need_t, need_w, dp, dtheta, dt = t[0], t[3], t[4], t[5], t[6], t[7]
+        if radius != radius:
+            ball = 'no uniqueness ball (singular or ill-conditioned J⁻¹)'
+        else:
+            ball = f'uniqueness radius {radius * 1e3:.4f} mm (s = {s:.4g} m/rad)'
+        return (
+            f'estimate not certified: {ball}; needed {need_t * 1e3:.4f} mm (translation) and '
+            f'{need_w * 1e3:.4f} mm (rotation: {dtheta * 1e3:.4f} mrad from the last certified '
+            f'pose plus the motion bound over {dt * 1e3:.3f} ms); the pose moved '
+            f'{dp * 1e3:.4f} mm; action: {self.uncertified}'
+        )
 
     def _fail(self, stamp: int, reason: str, message: str, result=None) -> None:
         self.window.failures += 1
@@ -209,25 +353,50 @@ class DirectKinematicsObserver(Node):
 
     def _publish_status(self, stamp, level, message, result=None, reason='converged') -> None:
         w = self.window
+        verdict = TRACK_OFF
+        if result is not None and self.tracked:
+            verdict = result.out_verdict
+        elif reason == 'uncertified':
+            verdict = TRACK_NO_START
+        t = self.solver.tracking if result is not None else None
         values = {
             'stamp_ns': stamp,
-            'converged': level == 'OK',
+            'converged': level == 'OK' or (reason == 'uncertified' and result is not None),
             'reason': reason,
             'iterations': result.out_iterations if result is not None else -1,
             'residual': result.out_residual if result is not None else math.nan,
             'certified_radius': result.out_certified_radius if result is not None else math.nan,
             'assembly_mode_sign': result.out_assembly_mode_sign if result is not None else 0,
+            'certified': verdict == TRACK_CERTIFIED,
+            'certificate': CERTIFICATE[verdict],
+            'estimate': 'withheld' if level == 'ERROR' else 'published',
+            'uniqueness_radius': t[0] if t is not None else math.nan,
+            'certificate_margin': t[2] if t is not None else math.nan,
+            'certificate_length': self.solver.certificate_length,
+            'motion_bound_dt': t[7] if t is not None else math.nan,
             'window_solves': w.solves,
             'window_iterations_max': w.iterations_max,
             'window_residual_max': w.residual_max,
             'window_certified_radius_min': w.radius_min,
+            'window_uncertified': w.uncertified,
+            'window_certificate_margin_min': w.margin_min,
             'failures': w.failures,
         }
         cv.diagnostic_status('dk_observer', level, message, values, out=self.status_msg)
         self.status_pub.publish(self.status_msg)
         self.last_status_ns = stamp
         self.last_level = level
+        self.last_reason = reason
         w.reset()
+
+
+CERTIFICATE = {
+    TRACK_CERTIFIED: 'certified',
+    TRACK_REFUSED: 'uncertified',
+    TRACK_NO_START: 'no_start',
+    TRACK_OFF: 'off',
+}
+"""The ``certificate`` value of observer/status for each verdict."""
 
 
 class _Window:
@@ -242,6 +411,8 @@ class _Window:
         self.iterations_max = 0
         self.residual_max = 0.0
         self.radius_min = math.inf
+        self.uncertified = 0
+        self.margin_min = math.inf
 
     def add(self, solver) -> None:
         """Fold in the solver's last converged output."""
@@ -251,6 +422,9 @@ class _Window:
         self.residual_max = max(self.residual_max, float(out[13]))
         if out[15] == out[15]:  # not NaN
             self.radius_min = min(self.radius_min, float(out[15]))
+        margin = solver.tracking[2]
+        if margin == margin:
+            self.margin_min = min(self.margin_min, float(margin))
 
 
 def main(args=None) -> int:

@@ -11,7 +11,9 @@ measured pose inside its stop band, starts a controlled stop within the velocity
 limits (no jump in the reference) and latches the fault; ``guard/reset`` (std_srvs/Trigger) clears
 it only once the condition has cleared. ``guard/validate`` (PoseStamped in) answers "would a move
 to this pose from the current reference be accepted?" on ``guard/validation`` (DiagnosticStatus),
-without moving, like PI's ``VMO?``.
+without moving, like PI's ``VMO?``. ``observer/status``: an estimate the observer withholds
+because its certificate refused it (reason ``uncertified``) stops the guard (source
+``observer``) until the observer certifies again and ``guard/reset`` is called.
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ class GuardNode(Node):
             )
         )
         self.measured = None  # (stamp, p, R)
+        self.estimate_fault = ''  # why the observer refuses its estimate ('' while certified)
         self.last_reference_ns = 0
         self.reference_pose = (g.home_position, g.home_rotation)
         self.last_state_ns = -(1 << 62)
@@ -99,6 +102,9 @@ class GuardNode(Node):
             PoseStamped, 'platform/pose_estimate', self.on_pose, self.loop_qos, raw=True
         )
         self.create_subscription(PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS)
+        self.create_subscription(
+            DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS
+        )
         self.create_service(Trigger, 'guard/reset', self.on_reset)
 
     def on_pose(self, data: bytes) -> None:
@@ -107,6 +113,13 @@ class GuardNode(Node):
         except cv.MessageError:
             return  # the observer reports its own failures
         self.measured = (stamp, p, R)
+
+    def on_observer_status(self, msg: DiagnosticStatus) -> None:
+        values = cv.status_values(msg)
+        if msg.level == DiagnosticStatus.ERROR and values.get('reason') == 'uncertified':
+            self.estimate_fault = msg.message
+        elif values.get('estimate') == 'published':
+            self.estimate_fault = ''
 
     def on_reference(self, data: bytes) -> None:
         try:
@@ -126,7 +139,7 @@ class GuardNode(Node):
         measured = None
         if self.measured is not None and self.measured[0] <= stamp:
             measured = (self.measured[1], self.measured[2])
-        safe, state = self.guard.update(stamp * 1e-9, sample, measured)
+        safe, state = self.guard.update(stamp * 1e-9, sample, measured, self.estimate_fault)
         if safe is not None:
             data = self.writer.reference_bytes(
                 stamp, safe.position, safe.rotation, safe.twist, safe.acceleration

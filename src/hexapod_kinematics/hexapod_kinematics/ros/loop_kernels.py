@@ -13,7 +13,19 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from hexapod_kinematics.dk_compiled import CONVERGED, OUT_P, OUT_R, dk_solve, dk_twist
+from hexapod_kinematics.dk_compiled import (
+    CERT_VALID,
+    CONVERGED,
+    OUT_P,
+    OUT_R,
+    P_ACCEPT,
+    P_CERTIFY,
+    P_TRACK,
+    TRACK_REFUSED,
+    dk_solve,
+    dk_track,
+    dk_twist,
+)
 from hexapod_kinematics.ik_compiled import leg_motion
 from hexapod_kinematics.ros import cdr_kernels as ck
 
@@ -23,6 +35,12 @@ NON_FINITE = -11
 OUT_OF_ORDER = -12
 NOT_UNIT = -13
 OUTSIDE = -14
+UNCERTIFIED = -15
+"""Solved, but the tracking test refused the estimate: nothing written (it is withheld)."""
+NO_START = -16
+"""No certified pose yet: nothing solved; the node runs ``DirectKinematics.start``."""
+UNCERTIFIED_KEPT = -17
+"""Solved, refused by the tracking test, and written anyway (``accept_uncertified``)."""
 
 
 @njit(cache=True, error_model='numpy')
@@ -31,12 +49,16 @@ def observe(
     pose, pose_stamp_at, pose_at, twist_out, twist_stamp_at, twist_at,
 ):  # fmt: skip  # pragma: no cover - compiled
     """The observer's tick: a JointState (leg lengths and rates) → the direct kinematics (warm
-    started in ``dk``, the ``DirectKinematics`` buffer) → the pose and twist messages.
+    started in ``dk``, the ``DirectKinematics`` buffer) → the tracking-safety test
+    (``dk_compiled.dk_track``, when configured) → the pose and twist messages.
 
-    ``last`` (1,) int64: the stamp of the last converged measurement, updated here.
+    ``last`` (2,) int64: the stamps of the last solved and of the last certified measurement,
+    updated here; the test's dt is the time since the last certified one.
     Returns (code, stamp): ``dk_compiled.CONVERGED`` (both messages written), another
     ``dk_compiled.REASONS`` index (the solve failed), a negative ``dk_compiled`` input code, or
-    ``LAYOUT``, ``NON_FINITE``, ``OUT_OF_ORDER`` (older than ``last``: nothing solved).
+    ``LAYOUT``, ``NON_FINITE``, ``OUT_OF_ORDER`` (older than ``last``: nothing solved),
+    ``NO_START`` (no certified pose yet: nothing solved), ``UNCERTIFIED`` (refused, nothing
+    written) or ``UNCERTIFIED_KEPT`` (refused, written anyway).
     """
     if not ck.matches(data, const, spans):
         return LAYOUT, 0
@@ -47,16 +69,26 @@ def observe(
     stamp = ck.read_stamp(data, stamp_at)
     if stamp < last[0]:
         return OUT_OF_ORDER, stamp
+    tracked = dk[P_TRACK] != 0.0 and dk[P_CERTIFY] != 0.0
+    if tracked and dk[CERT_VALID] == 0.0:
+        return NO_START, stamp
     code = dk_solve(dk, rho)
     if code != CONVERGED:
         return code, stamp
     last[0] = stamp
+    result = CONVERGED
+    if tracked:
+        if dk_track(dk, (stamp - last[1]) * 1e-9) == TRACK_REFUSED:
+            if dk[P_ACCEPT] == 0.0:
+                return UNCERTIFIED, stamp
+            result = UNCERTIFIED_KEPT
+        last[1] = stamp
     dk_twist(dk, rates, twist)
     ck.write_stamp(pose, pose_stamp_at, stamp)
     ck.put_pose(pose, pose_at, dk[OUT_P : OUT_P + 3], dk[OUT_R : OUT_R + 9].reshape(3, 3))
     ck.write_stamp(twist_out, twist_stamp_at, stamp)
     ck.put(twist_out, twist_at, twist)
-    return CONVERGED, stamp
+    return result, stamp
 
 
 @njit(cache=True)
