@@ -5,7 +5,8 @@ Standalone (``python bench/bench_guard.py [--quick]``); ``rows()`` returns the t
 every row also gives its ratio to a baseline measured in the same run: the numpy inverse kinematics
 of one pose (``leg_kinematics``), the cheapest thing the guard must do anyway.
 
-The numpy row is the same set of checks written with numpy array operations, measured to decide
+The numpy row is the same set of checks written with numpy array operations (its leg forces those
+of the platform alone, the kernel's model before the closed chain), measured to decide
 whether the compiled kernel was needed (the brief: "numba allowed if numpy per-call overhead is too
 much — measure first").
 """
@@ -314,9 +315,53 @@ def rows(quick: bool = False) -> list[dict]:
                 'note': f'skipped: {exc}',
             }
         )
+    try:
+        paths = _demo_program_paths(preset)
+        res = [validate_path(cfg, p_, evaluator=ev) for p_ in paths]
+        samples = []
+        for _ in range(2 if quick else 5):
+            t0 = time.perf_counter()
+            for p_ in paths:
+                validate_path(cfg, p_, evaluator=ev)
+            samples.append((time.perf_counter() - t0) * 1e6)
+        samples.sort()
+        peaks = ', '.join(f'{r.peak_leg_force:.2f}' for r in res)
+        add(
+            f'validate_path: the demo program ({len(paths)} commands, all)',
+            (statistics.median(samples), samples[-1]),
+            None,
+            f'{sum(r.n_samples for r in res)} samples; peak leg forces {peaks} N',
+        )
+    except Exception as exc:  # needs hexapod_control
+        out.append(
+            {
+                'name': 'validate_path: the demo program',
+                'median_us': math.nan,
+                'p90_us': math.nan,
+                'target_us': None,
+                'note': f'skipped: {exc}',
+            }
+        )
     for row in out:
         row['ratio'] = row['median_us'] / base[0]
     return out
+
+
+def _demo_program_paths(preset) -> list:
+    """The planned paths of config/demo_program.yaml's commands (hexapod_control)."""
+    from hexapod_control.trajectory_generator import TrajectoryLimits
+    from hexapod_control.trajectory_program import compile_program, load_program
+    from hexapod_kinematics.geometry import find_config_file
+
+    g = preset.geometry
+    schedule = compile_program(
+        load_program(find_config_file('demo_program.yaml')),
+        TrajectoryLimits.from_mapping(preset.raw['motion']),
+        1e-3,
+        g.home_position,
+        g.home_rotation,
+    )
+    return [c.path for c in schedule.commands]
 
 
 def main(argv: list[str] | None = None) -> int:

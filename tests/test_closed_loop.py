@@ -6,6 +6,7 @@ trajectory -> (guard) -> ik -> controller <- dk_observer <- plant, started by th
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import textwrap
@@ -14,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rosgraph_msgs.msg import Clock
@@ -61,6 +63,41 @@ def _messages(log, topic):
     return [deserialize(m) for m in LogReader(log).messages(topics=[topic])]
 
 
+def peak_force_against_applied(log) -> list[tuple[float, float, float]]:
+    """(command time s, the guard's predicted peak leg force N from its validation, the largest
+    |leg force| the plant applied while that command ran N) for every command accepted in the
+    log (trajectory/status 'accepted' with ``peak_leg_force``, until the next one)."""
+    accepted = []
+    for st in _messages(log, '/hexapod/trajectory/status'):
+        values = cv.status_values(st)
+        if values.get('kind') == 'accepted' and 'peak_leg_force' in values:
+            accepted.append((float(values['time']), float(values['peak_leg_force'])))
+    accepted.sort()
+    applied = [
+        (cv.stamp_to_ns(js.header.stamp) * 1e-9, float(np.abs(js.effort).max()))
+        for js in _messages(log, '/hexapod/legs/joint_states')
+        if len(js.effort) == 6
+    ]
+    t_applied = np.array([a[0] for a in applied])
+    f_applied = np.array([a[1] for a in applied])
+    out = []
+    for k, (t0, peak) in enumerate(accepted):
+        t1 = accepted[k + 1][0] if k + 1 < len(accepted) else math.inf
+        inside = (t_applied >= t0) & (t_applied < t1)
+        out.append((t0, peak, float(f_applied[inside].max())))
+    return out
+
+
+def _assert_predicted_peaks_cover_the_applied_forces(log, commands: int):
+    """The guard's force layer is the machine's dynamics (issue 12 part 2): its predicted peak is
+    never below what the plant applied by more than 2 %."""
+    rows = peak_force_against_applied(log)
+    assert len(rows) == commands, rows
+    shortfall = max((applied - peak) / applied for _, peak, applied in rows)
+    assert shortfall <= 0.02, rows
+    return shortfall
+
+
 def test_demo_trajectory_is_tracked_within_10um(graph):
     m = graph.run(program='demo_program.yaml', duration=7.0, without=('guard',))
     assert m['tracking_samples'] >= 7000
@@ -71,6 +108,104 @@ def test_demo_trajectory_is_tracked_within_10um(graph):
     # The certificate held on every tick (issue 12): every solve certified, none refused.
     assert m['dk_solves'] >= 7000 and m['dk_uncertified'] == 0, m
     assert m['dk_certificate_margin_min_m'] > 1e-3, m
+    _assert_predicted_peaks_cover_the_applied_forces(m['log'], commands=5)
+
+
+def _random_program(tmp_path, seed: int, moves: int) -> tuple[str, float]:
+    """A program of random pose moves over the workspace, each accepted by the guard's validator
+    from where the previous one ends (the trajectory node validates them again)."""
+    from hexapod_control.trajectory_generator import TrajectoryGenerator, TrajectoryLimits
+    from hexapod_kinematics.guard import GuardConfig, validate_path
+    from hexapod_kinematics.rotations import exp_so3, matrix_to_euler_zxz
+
+    config = GuardConfig.from_preset(PRESET)
+    g, ws = PRESET.geometry, PRESET.workspace
+    limits = TrajectoryLimits.from_mapping(PRESET.raw['motion'])
+    generator = TrajectoryGenerator(
+        limits, 1e-3, g.home_position, g.home_rotation, lambda path: validate_path(config, path)
+    )
+    rng = np.random.default_rng(seed)
+    steps, t = [], 0.2
+    while len(steps) < moves:
+        r, a = ws['position_radius'] * math.sqrt(rng.uniform()), rng.uniform(0, 2 * math.pi)
+        p = g.home_position + np.array([r * math.cos(a), r * math.sin(a), 0.0])
+        p[2] = rng.uniform(ws['position_z_min'], ws['position_z_max'])
+        tilt, az = 0.5 * ws['tilt_max'] * rng.uniform(), rng.uniform(0, 2 * math.pi)
+        R = exp_so3(np.array([math.cos(az) * tilt, math.sin(az) * tilt, rng.uniform(-0.3, 0.3)]))
+        result = generator.command_pose(t, p, R)
+        if not result.accepted:
+            continue
+        t += result.duration
+        generator.update(t)
+        angles = [float(x) for x in matrix_to_euler_zxz(R)]
+        steps.append({'pose': {'position': [float(x) for x in p], 'orientation_zxz': angles}})
+    text = yaml.safe_dump({'start_time': 0.2, 'steps': steps})
+    return _program(tmp_path, text, f'random{seed}.yaml'), t
+
+
+def test_the_guards_predicted_peak_leg_force_covers_the_plants_on_random_motions(graph, tmp_path):
+    """Random admissible moves through the real graph (guard included): for each command, the
+    peak leg force the guard's validation predicts before the motion is at least 98 % of the
+    largest force the plant applied while it ran."""
+    program, end = _random_program(tmp_path, seed=3, moves=6)
+    m = graph.run(program=program, duration=end + 0.3, layout='composed')
+    assert m['deadline_misses'] == 0, m
+    _assert_predicted_peaks_cover_the_applied_forces(m['log'], commands=6)
+
+
+def test_a_move_over_the_force_limit_only_through_leg_inertia_is_rejected_before_motion(
+    graph, tmp_path, rclpy_context, spin
+):
+    """Actuators rated 10 N (limits.leg_force_max): a 20 mm lateral move needs 13.7 N in the
+    closed chain, 7.2 N if the legs were massless. The trajectory node's validation (the guard's
+    validator) rejects it before any motion, naming the force layer; the platform stays home."""
+    from hexapod_control.trajectory_generator import TrajectoryGenerator, TrajectoryLimits
+    from hexapod_kinematics.geometry import find_config_file
+    from hexapod_kinematics.guard import GuardConfig, validate_path
+
+    data = yaml.safe_load(find_config_file('robots/inria_left_hand.yaml').read_text())
+    data['limits']['leg_force_max'] = 10.0
+    preset_file = tmp_path / 'weak_actuators.yaml'
+    preset_file.write_text(yaml.safe_dump(data))
+    target = HOME + np.array([0.02, 0.0, 0.0])
+    # The same move planned here: only the legs' inertia takes it over the limit.
+    weak = load_preset(str(preset_file))
+    limits = TrajectoryLimits.from_mapping(weak.raw['motion'])
+    path = (
+        TrajectoryGenerator(limits, 1e-3, HOME, np.eye(3), None)
+        .command_pose(0.0, target, np.eye(3))
+        .path
+    )
+    real = validate_path(GuardConfig.from_preset(weak), path)
+    massless = validate_path(GuardConfig.from_preset(weak, legs=None), path)
+    assert massless.accepted and massless.peak_leg_force < 10.0 < real.peak_leg_force
+    assert not real.accepted and real.layer == 'actuator_limits'
+    log = graph.start(duration=4.0, sets=(f'*:robot.preset={preset_file}',))
+    client = Client(rclpy_context)
+    try:
+        assert spin(
+            client.ex,
+            lambda: (
+                client.sim >= 200_000_000
+                and client.pose_pub.get_subscription_count() > 0
+                and client.status_sub.get_publisher_count() > 0
+            ),
+            timeout=180,
+        ), 'the graph did not start'
+        msg = PoseStamped()
+        msg.header.frame_id = 'hexapod_base'
+        msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(x) for x in target)
+        msg.pose.orientation.w = 1.0
+        client.pose_pub.publish(msg)
+        assert spin(client.ex, lambda: 'rejected' in client.kinds(), timeout=30), client.kinds()
+    finally:
+        client.close()
+    assert graph.wait() == 0, graph.processes.output(graph.current_name)[-3000:]
+    rejected = next(s for s in client.statuses if cv.status_values(s)['kind'] == 'rejected')
+    assert 'layer actuator_limits (force leg_' in rejected.message, rejected.message
+    assert 'accepted' not in client.kinds()
+    truth = [cv.pose_from_msg(t.pose)[0] for t in _messages(log, '/hexapod/platform/pose_truth')]
+    assert len(truth) > 1000 and np.abs(np.array(truth) - HOME).max() < 1e-5
 
 
 def test_computed_torque_beats_pd_tenfold_on_the_fast_circle(graph, tmp_path):

@@ -228,6 +228,8 @@ class TrajectoryEvent:
     command: str
     kind: str
     reason: str = ''
+    verdict: Any = None
+    """The validator's verdict on the command's path (None without one)."""
 
     @property
     def status(self) -> str:
@@ -471,8 +473,11 @@ class TrajectoryGenerator:
             'waypoints', t, dry_run, lambda start: self._plan_waypoints(start, waypoints)
         )
 
-    def command_planned(self, t: float, kind: str, path: Path) -> CommandResult:
-        """Follow ``path``, planned and validated earlier by a command of ``kind``, from ``t``.
+    def command_planned(
+        self, t: float, kind: str, path: Path, verdict: Any = None
+    ) -> CommandResult:
+        """Follow ``path``, planned and validated earlier by a command of ``kind``, from ``t``
+        (``verdict``: the validator's verdict then, reported with the acceptance).
 
         Accepted only if the reference state at ``t`` is the path's start (pose, twist and
         acceleration within 1e-12): then planning and validation are not repeated (they take
@@ -491,18 +496,17 @@ class TrajectoryGenerator:
             return CommandResult(
                 False, 'the planned path does not start at the current state', path, path.duration
             )
-        return self._run(kind, t, False, lambda _start: path, validate=False)
+        return self._run(kind, t, False, lambda _start: path, validate=False, verdict=verdict)
 
     def halt(self, t: float) -> CommandResult:
         """Decelerate to rest within the acceleration and jerk limits, from the state at ``t``."""
         return self._run('halt', t, False, self._plan_halt, validate=False)
 
-    def _run(self, kind: str, t: Any, dry_run: bool, plan, validate: bool = True):
+    def _run(self, kind: str, t: Any, dry_run: bool, plan, validate: bool = True, verdict=None):
         if not dry_run:
             self._command_id += 1
         cid = self._command_id if not dry_run else -1
         path = None
-        verdict = None
         try:
             try:
                 t = float(t)
@@ -558,13 +562,13 @@ class TrajectoryGenerator:
         self._done = False
         self._active_id = cid
         self._active_kind = kind
-        self._events.append(TrajectoryEvent(t, cid, kind, 'accepted', note))
+        self._events.append(TrajectoryEvent(t, cid, kind, 'accepted', note, verdict))
         return result
 
     def _reject(self, t, cid, kind, reason, path, verdict, dry_run) -> CommandResult:
         if not dry_run:
             t_event = t if isinstance(t, float) and self._time <= t < math.inf else self._time
-            self._events.append(TrajectoryEvent(t_event, cid, kind, 'rejected', reason))
+            self._events.append(TrajectoryEvent(t_event, cid, kind, 'rejected', reason, verdict))
         duration = path.duration if path is not None else 0.0
         return CommandResult(False, reason, path, duration, cid, verdict)
 

@@ -382,11 +382,13 @@ class ScheduledCommand:
     path: Path | None = None
     """The path planned (and validated) when the program was compiled, reused if it still starts
     at the generator's state (so issuing does not plan and validate again mid-run)."""
+    verdict: Any = None
+    """The validator's verdict on ``path`` (reported when the command is issued)."""
 
     def issue(self, generator: TrajectoryGenerator, t: float) -> CommandResult:
         """Send this command to ``generator`` at time ``t`` s."""
         if self.path is not None:
-            result = generator.command_planned(t, self.kind, self.path)
+            result = generator.command_planned(t, self.kind, self.path, self.verdict)
             if result.accepted:
                 return result
         if self.kind == 'pose':
@@ -423,7 +425,9 @@ def compile_program(
         result = command.issue(generator, command.time)
         if not result.accepted:
             raise ProgramError(f'steps[{index}] ({command.label}): rejected: {result.reason}')
-        final = dataclasses.replace(command, duration=result.duration, path=result.path)
+        final = dataclasses.replace(
+            command, duration=result.duration, path=result.path, verdict=result.verdict
+        )
         commands.append(final)
         return result.duration
 

@@ -2,8 +2,9 @@
 
 The reference below recomputes every layer from its definition with plain numpy (no guard code:
 its own torsion decomposition, an exhaustive segment distance, numpy SVD/solve, the
-d/dt J⁻¹ form of ρ̈), and the paths are small local ``Path`` implementations (straight, general,
-concatenated) since the real trajectory generator is written elsewhere.
+d/dt J⁻¹ form of ρ̈, Pinocchio's closed chain for the leg forces), and the paths are small
+local ``Path`` implementations (straight, general, concatenated) since the real trajectory
+generator is written elsewhere.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import math
 import numpy as np
 import pytest
 
-from hexapod_kinematics.geometry import load_preset
+from hexapod_kinematics.dynamics.closed_chain import ClosedChainModel
+from hexapod_kinematics.geometry import LegInertia, RigidBodyInertia, load_preset
 from hexapod_kinematics.guard import (
     INPUT,
     LAYERS,
@@ -146,7 +148,6 @@ def reference_margins(cfg: GuardConfig, P, Rs, Ws=None, Wds=None, rates=True) ->
         m[:, 38:44] = cfg.leg_force_max - np.abs(tau)
     if rates and 'actuator_limits' in cfg.enabled:
         V, Om = Ws[:, :3], Ws[:, 3:]
-        aC, al = Wds[:, :3], Wds[:, 3:]
         vB = V[:, None, :] + np.cross(Om[:, None, :], b)
         rd = np.einsum('nij,nj->ni', J, Ws)
         nd = (vB - rd[:, :, None] * n) / rho[:, :, None]
@@ -154,21 +155,27 @@ def reference_margins(cfg: GuardConfig, P, Rs, Ws=None, Wds=None, rates=True) ->
         rdd = np.einsum('nij,nj->ni', J, Wds) + np.einsum('nij,nj->ni', Jd, Ws)  # eq. 5.43
         m[:, 44:50] = cfg.leg_velocity_max - np.abs(rd)
         m[:, 50:56] = cfg.leg_acceleration_max - np.abs(rdd)
-        aG = aC + np.cross(al, r) + np.cross(Om, np.cross(Om, r))
-        if not cfg.dynamic_force:
-            aG = np.zeros_like(aG)
-        Fl = cfg.mass * aG - mg - Fext
-        Iw = Rs @ cfg.inertia @ np.transpose(Rs, (0, 2, 1))
-        Iw_al = np.einsum('nij,nj->ni', Iw, al)
-        Iw_om = np.einsum('nij,nj->ni', Iw, Om)
-        if not cfg.dynamic_force:
-            Iw_al = Iw_om = np.zeros_like(Iw_al)
-        MG = Iw_al + np.cross(Om, Iw_om) - Mext + np.cross(r, Fext)  # about G
-        MC = MG + np.cross(r, Fl)
-        f = np.concatenate([Fl, MC / L], axis=1)
-        tau = np.linalg.solve(JnT, f[:, :, None])[:, :, 0]
+        # The machine's dynamics: Pinocchio's closed chain (rnea), the independent oracle.
+        model = closed_chain_of(cfg)
+        tau = np.empty((N, 6))
+        for k in range(N):
+            W = Ws[k] if cfg.dynamic_force else np.zeros(6)
+            Wd = Wds[k] if cfg.dynamic_force else np.zeros(6)
+            tau[k] = model.inverse_dynamics(P[k], Rs[k], W, Wd, cfg.external_wrench)
         m[:, 56:62] = cfg.leg_force_max - np.abs(tau)
     return m
+
+
+def closed_chain_of(cfg: GuardConfig) -> ClosedChainModel:
+    """The closed-chain model (Pinocchio) of the bodies ``cfg`` checks forces with."""
+    body = [
+        RigidBodyInertia(row[0], row[1:4].copy(), row[4:].reshape(3, 3).copy())
+        for row in cfg.bodies
+    ]
+    legs = tuple(LegInertia(body[1 + 2 * i], body[2 + 2 * i]) for i in range(6))
+    preset = dataclasses.replace(load_preset('inria_left_hand'), geometry=cfg.geometry)
+    zero = RigidBodyInertia(0.0, np.zeros(3), np.zeros((3, 3)))
+    return ClosedChainModel(preset, platform=body[0], payload=zero, legs=legs, gravity=cfg.gravity)
 
 
 # ----------------------------------------------------------------------------- local paths

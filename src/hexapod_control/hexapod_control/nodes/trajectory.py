@@ -16,6 +16,8 @@ older than the previous command's (time going backwards is rejected).
 
 from __future__ import annotations
 
+import math
+
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.node import Node
@@ -252,6 +254,9 @@ class TrajectoryNode(Node):
         values = {'kind': kind}
         if event is not None:
             values.update(time=event.time, command_id=event.command_id, command=event.command)
+            peak = getattr(event.verdict, 'peak_leg_force', None)  # the guard's validation
+            if peak is not None and math.isfinite(peak):
+                values['peak_leg_force'] = peak
         values['motion_end_time'] = self.generator.motion_end_time
         values['moving'] = self.generator.is_moving()
         cv.diagnostic_status(

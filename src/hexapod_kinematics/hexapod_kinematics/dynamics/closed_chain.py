@@ -37,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from hexapod_kinematics.dynamics import kernels as kern
+from hexapod_kinematics.dynamics.kernels import leg_base_rotations
 from hexapod_kinematics.geometry import N_LEGS, LegInertia, RigidBodyInertia, RobotPreset
 from hexapod_kinematics.primitives import ROTATION_TOLERANCE
 
@@ -95,23 +96,6 @@ def _pin_inertia(body: RigidBodyInertia) -> pin.Inertia:
     return pin.Inertia(
         float(body.mass), np.asarray(body.com, dtype=float), np.asarray(body.inertia, dtype=float)
     )
-
-
-def leg_base_rotations(directions: np.ndarray) -> np.ndarray:
-    """(6, 3, 3) rotations R0_i whose z axis is ``directions[i]`` (unit, base frame).
-
-    x_i is horizontal (e_z × n_i normalised; e_x if the leg is vertical), y_i = n_i × x_i.
-    """
-    out = np.empty((N_LEGS, 3, 3))
-    ez = np.array([0.0, 0.0, 1.0])
-    for i, n in enumerate(directions):
-        x = np.cross(ez, n)
-        nx = np.linalg.norm(x)
-        x = np.array([1.0, 0.0, 0.0]) if nx < 1e-9 else x / nx
-        x = x - n * (n @ x)
-        x /= np.linalg.norm(x)
-        out[i] = np.column_stack([x, np.cross(n, x), n])
-    return out
 
 
 class ClosedChainModel:

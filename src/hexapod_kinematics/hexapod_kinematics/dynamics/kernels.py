@@ -12,6 +12,14 @@ caller-owned arrays; ``closed_chain.py`` turns codes into exceptions. Convention
 Packed per-leg arrays (one row per leg):
 ``geo`` (6, 15): A_i (0:3, base frame), b_i (3:6, platform frame), R0_i row-major (6:15).
 ``lw`` (6, 24): work values of the last kinematics call, see the ``LW_*`` offsets.
+``bodies`` (13, 13): the tree's bodies (``body_table``), row 0 the platform with its payload,
+row 1 + 2i the cylinder and 2 + 2i the rod of leg i; each row mass (kg), COM (3,) m and the
+inertia about the COM (9, row-major) kg·m², in the body's frame.
+
+``tree_forces`` is the tree's inverse dynamics (what ``pin.rnea`` returns for the model of
+``closed_chain``) by Newton-Euler in the base frame, and ``leg_forces`` the closed chain's
+actuator forces (kinematics + tree forces + projection), so that a compiled caller (the guard's
+kernel) gets the controller's and the plant's model without a Pinocchio call.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from hexapod_kinematics.primitives import (
     ERR_REFLECTION,
     ERR_SINGULAR,
     OK,
+    ROTATION_TOLERANCE,
     check_rotation,
     cross,
     inverse_jacobian_row,
@@ -84,15 +93,17 @@ def kinematics(order, p, R, W, Wd, geo, lw, q, v, a, jinv, tol):
     q[2] = p[2]
     quaternion_from_matrix(R, q, 3)
     for i in range(6):
-        arm = np.empty(3)
-        lv = np.empty(3)
+        # The platform arm CB_i = R b_i straight into lw (no temporary arrays: this runs for every
+        # sample the guard checks, besides the plant's and the controller's calls).
         for r in range(3):
-            arm[r] = R[r, 0] * geo[i, 3] + R[r, 1] * geo[i, 4] + R[r, 2] * geo[i, 5]
-            lv[r] = p[r] + arm[r] - geo[i, r]
-        rho = math.sqrt(lv[0] * lv[0] + lv[1] * lv[1] + lv[2] * lv[2])
+            lw[i, LW_ARM + r] = R[r, 0] * geo[i, 3] + R[r, 1] * geo[i, 4] + R[r, 2] * geo[i, 5]
+        l0 = p[0] + lw[i, LW_ARM] - geo[i, 0]
+        l1 = p[1] + lw[i, LW_ARM + 1] - geo[i, 1]
+        l2 = p[2] + lw[i, LW_ARM + 2] - geo[i, 2]
+        rho = math.sqrt(l0 * l0 + l1 * l1 + l2 * l2)
         if not rho > MIN_LEG_LENGTH:
             return ERR_LEG_LENGTH
-        n0, n1, n2 = lv[0] / rho, lv[1] / rho, lv[2] / rho
+        n0, n1, n2 = l0 / rho, l1 / rho, l2 / rho
         u0 = geo[i, 6] * n0 + geo[i, 9] * n1 + geo[i, 12] * n2  # R0ᵀ n
         u1 = geo[i, 7] * n0 + geo[i, 10] * n1 + geo[i, 13] * n2
         u2 = geo[i, 8] * n0 + geo[i, 11] * n1 + geo[i, 14] * n2
@@ -104,11 +115,10 @@ def kinematics(order, p, R, W, Wd, geo, lw, q, v, a, jinv, tol):
         q[8 + 3 * i] = math.asin(min(1.0, max(-1.0, u0)))
         q[9 + 3 * i] = rho
         jinv[i, 0], jinv[i, 1], jinv[i, 2], jinv[i, 3], jinv[i, 4], jinv[i, 5] = (
-            inverse_jacobian_row(arm[0], arm[1], arm[2], n0, n1, n2)  # Merlet eq. 5.30
+            inverse_jacobian_row(
+                lw[i, LW_ARM], lw[i, LW_ARM + 1], lw[i, LW_ARM + 2], n0, n1, n2
+            )  # Merlet eq. 5.30
         )
-        lw[i, LW_ARM] = arm[0]
-        lw[i, LW_ARM + 1] = arm[1]
-        lw[i, LW_ARM + 2] = arm[2]
         lw[i, LW_N] = n0
         lw[i, LW_N + 1] = n1
         lw[i, LW_N + 2] = n2
@@ -377,3 +387,205 @@ def reduced_forward(R, M, leg_forces, ext, has_ext, bias, geo, lw, jinv, G, MW, 
     if not math.isfinite(out[0] + out[1] + out[2] + out[3] + out[4] + out[5]):
         return ERR_RESULT_NONFINITE
     return OK
+
+
+def leg_base_rotations(directions: np.ndarray) -> np.ndarray:
+    """(6, 3, 3) rotations R0_i whose z axis is ``directions[i]`` (unit, base frame).
+
+    x_i is horizontal (e_z × n_i normalised; e_x if the leg is vertical), y_i = n_i × x_i.
+    """
+    out = np.empty((6, 3, 3))
+    ez = np.array([0.0, 0.0, 1.0])
+    for i, n in enumerate(directions):
+        x = np.cross(ez, n)
+        nx = np.linalg.norm(x)
+        x = np.array([1.0, 0.0, 0.0]) if nx < 1e-9 else x / nx
+        x = x - n * (n @ x)
+        x /= np.linalg.norm(x)
+        out[i] = np.column_stack([x, np.cross(n, x), n])
+    return out
+
+
+def leg_frames(geometry) -> np.ndarray:
+    """``geo`` (6, 15) of a ``HexapodGeometry``: A_i, b_i and the U-joint base frames R0_i, whose
+    z axis is the leg direction at the home pose (``closed_chain`` module docstring)."""
+    A = np.array(geometry.base_points, dtype=float)
+    Bp = np.array(geometry.platform_points, dtype=float)
+    home = geometry.home_position + Bp @ geometry.home_rotation.T - A
+    R0 = leg_base_rotations(home / np.linalg.norm(home, axis=1)[:, None])
+    return np.ascontiguousarray(np.hstack([A, Bp, R0.reshape(6, 9)]))
+
+
+def body_table(platform, payload, legs) -> np.ndarray:
+    """``bodies`` (13, 13) from the platform and payload (``RigidBodyInertia``, platform frame;
+    combined by the parallel-axis theorem, as ``pin.Inertia`` addition does) and six
+    ``LegInertia`` (or one for all)."""
+    if not isinstance(legs, (list, tuple)):
+        legs = (legs,) * 6
+    out = np.zeros((13, 13))
+    mass = float(platform.mass + payload.mass)
+    if mass > 0.0:
+        com = platform.mass * np.asarray(platform.com) + payload.mass * np.asarray(payload.com)
+        com = com / mass
+        inertia = np.zeros((3, 3))
+        for b in (platform, payload):
+            d = np.asarray(b.com, float) - com
+            inertia += np.asarray(b.inertia, float) + b.mass * (
+                (d @ d) * np.eye(3) - np.outer(d, d)
+            )
+        out[0] = np.concatenate([[mass], com, inertia.ravel()])
+    for i, leg in enumerate(legs):
+        for row, body in ((1 + 2 * i, leg.cylinder), (2 + 2 * i, leg.rod)):
+            out[row] = np.concatenate(
+                [[body.mass], np.asarray(body.com, float), np.asarray(body.inertia, float).ravel()]
+            )
+    return out
+
+
+@njit(cache=True)
+def _body_wrench(bodies, row, Rb, w, al, ac, gravity):
+    """Newton-Euler wrench (F, M about the COM) a body needs, base frame: F = m (a_G − g),
+    M = I_w α + ω × I_w ω, I_w = Rb I Rbᵀ (Rb its frame, I about the COM in it); ``ac`` the COM
+    acceleration. Returns (Fx, Fy, Fz, Mx, My, Mz)."""
+    m = bodies[row, 0]
+    fx = m * (ac[0] - gravity[0])
+    fy = m * (ac[1] - gravity[1])
+    fz = m * (ac[2] - gravity[2])
+    # I_w v = Rb (I (Rbᵀ v)) for v = α and v = ω.
+    tx = Rb[0, 0] * al[0] + Rb[1, 0] * al[1] + Rb[2, 0] * al[2]
+    ty = Rb[0, 1] * al[0] + Rb[1, 1] * al[1] + Rb[2, 1] * al[2]
+    tz = Rb[0, 2] * al[0] + Rb[1, 2] * al[1] + Rb[2, 2] * al[2]
+    sx = Rb[0, 0] * w[0] + Rb[1, 0] * w[1] + Rb[2, 0] * w[2]
+    sy = Rb[0, 1] * w[0] + Rb[1, 1] * w[1] + Rb[2, 1] * w[2]
+    sz = Rb[0, 2] * w[0] + Rb[1, 2] * w[1] + Rb[2, 2] * w[2]
+    ia0 = bodies[row, 4] * tx + bodies[row, 5] * ty + bodies[row, 6] * tz
+    ia1 = bodies[row, 7] * tx + bodies[row, 8] * ty + bodies[row, 9] * tz
+    ia2 = bodies[row, 10] * tx + bodies[row, 11] * ty + bodies[row, 12] * tz
+    iw0 = bodies[row, 4] * sx + bodies[row, 5] * sy + bodies[row, 6] * sz
+    iw1 = bodies[row, 7] * sx + bodies[row, 8] * sy + bodies[row, 9] * sz
+    iw2 = bodies[row, 10] * sx + bodies[row, 11] * sy + bodies[row, 12] * sz
+    ax_ = Rb[0, 0] * ia0 + Rb[0, 1] * ia1 + Rb[0, 2] * ia2
+    ay_ = Rb[1, 0] * ia0 + Rb[1, 1] * ia1 + Rb[1, 2] * ia2
+    az_ = Rb[2, 0] * ia0 + Rb[2, 1] * ia1 + Rb[2, 2] * ia2
+    hx = Rb[0, 0] * iw0 + Rb[0, 1] * iw1 + Rb[0, 2] * iw2
+    hy = Rb[1, 0] * iw0 + Rb[1, 1] * iw1 + Rb[1, 2] * iw2
+    hz = Rb[2, 0] * iw0 + Rb[2, 1] * iw1 + Rb[2, 2] * iw2
+    cx, cy, cz = cross(w[0], w[1], w[2], hx, hy, hz)
+    return fx, fy, fz, ax_ + cx, ay_ + cy, az_ + cz
+
+
+@njit(cache=True)
+def _com_acceleration(al, w, r, out):
+    """out = α × r + ω × (ω × r): the acceleration of a point at r from a fixed point."""
+    ax_, ay_, az_ = cross(al[0], al[1], al[2], r[0], r[1], r[2])
+    ux, uy, uz = cross(w[0], w[1], w[2], r[0], r[1], r[2])
+    bx, by, bz = cross(w[0], w[1], w[2], ux, uy, uz)
+    out[0] = ax_ + bx
+    out[1] = ay_ + by
+    out[2] = az_ + bz
+
+
+@njit(cache=True)
+def tree_forces(R, W, Wd, geo, lw, q, v, a, bodies, gravity, work, tau):
+    """The tree's joint forces tau (24,) for the joint motion (q, v, a) of ``kinematics`` order 2
+    at (R, W, Ẇ), ``lw`` its work values: what ``pin.rnea(model, data, q, v, a)`` returns for
+    ``closed_chain``'s model
+    (gravity ``gravity`` (3,) m/s², base frame), by Newton-Euler on each body in the base frame.
+
+    Free flyer: the platform's wrench [F, M about C] in the platform frame, [Rᵀ F, Rᵀ M_C].
+    Leg i (RX(a), RY(b) at A_i in the frame R0_i, then PZ(ρ)): the cylinder turns with the U joint
+    (ω = ȧ x0 + ḃ y1, α = ä x0 + b̈ y1 + ȧ ḃ x0 × y1, x0 = R0 e_x, y1 = R0 RX(a) e_y), the rod also
+    slides (COM acceleration ρ̈ n + 2 ρ̇ ω × n + α × r + ω × (ω × r)); τ_a = x0 · M_A and
+    τ_b = y1 · M_A with M_A the moment of both bodies' wrenches about A_i, τ_ρ = n · F_rod.
+    ``work`` (32,) scratch.
+    """
+    w = work[0:3]
+    al = work[3:6]
+    r = work[6:9]
+    acc = work[9:12]
+    Rb = work[12:21].reshape((3, 3))
+    # Platform (+ payload): a_G = a_C + α × r + ω × (ω × r), r = R c.
+    for k in range(3):
+        w[k] = W[3 + k]
+        al[k] = Wd[3 + k]
+        r[k] = R[k, 0] * bodies[0, 1] + R[k, 1] * bodies[0, 2] + R[k, 2] * bodies[0, 3]
+    _com_acceleration(al, w, r, acc)
+    for k in range(3):
+        acc[k] += Wd[k]
+    fx, fy, fz, mx, my, mz = _body_wrench(bodies, 0, R, w, al, acc, gravity)
+    cx, cy, cz = cross(r[0], r[1], r[2], fx, fy, fz)
+    mx += cx
+    my += cy
+    mz += cz
+    for c in range(3):
+        tau[c] = R[0, c] * fx + R[1, c] * fy + R[2, c] * fz
+        tau[3 + c] = R[0, c] * mx + R[1, c] * my + R[2, c] * mz
+    for i in range(6):
+        ad, bd, rd = v[6 + 3 * i], v[7 + 3 * i], v[8 + 3 * i]
+        add, bdd, rdd = a[6 + 3 * i], a[7 + 3 * i], a[8 + 3 * i]
+        rho = q[9 + 3 * i]
+        # The U-joint angles from u = R0ᵀ n = [sin b, −sin a cos b, cos a cos b] (``kinematics``):
+        # R_c = R0 RX(a) RY(b), whose columns are R0 [cb, sa sb, −ca sb], R0 [0, ca, sa], n.
+        u0, u1, u2, cb = lw[i, LW_U], lw[i, LW_U + 1], lw[i, LW_U + 2], lw[i, LW_COSB]
+        sa, ca, sb = -u1 / cb, u2 / cb, u0
+        for row in range(3):
+            r0, r1, r2 = geo[i, 6 + 3 * row], geo[i, 7 + 3 * row], geo[i, 8 + 3 * row]
+            Rb[row, 0] = r0 * cb + r1 * sa * sb - r2 * ca * sb
+            Rb[row, 1] = r1 * ca + r2 * sa
+            Rb[row, 2] = r0 * u0 + r1 * u1 + r2 * u2
+        x0x, x0y, x0z = geo[i, 6], geo[i, 9], geo[i, 12]
+        y1x = geo[i, 7] * ca + geo[i, 8] * sa
+        y1y = geo[i, 10] * ca + geo[i, 11] * sa
+        y1z = geo[i, 13] * ca + geo[i, 14] * sa
+        ex, ey, ez = cross(x0x, x0y, x0z, y1x, y1y, y1z)
+        w[0] = ad * x0x + bd * y1x
+        w[1] = ad * x0y + bd * y1y
+        w[2] = ad * x0z + bd * y1z
+        al[0] = add * x0x + bdd * y1x + ad * bd * ex
+        al[1] = add * x0y + bdd * y1y + ad * bd * ey
+        al[2] = add * x0z + bdd * y1z + ad * bd * ez
+        nx, ny, nz = Rb[0, 2], Rb[1, 2], Rb[2, 2]
+        # Cylinder: r = R_c com, about A_i.
+        for k in range(3):
+            r[k] = (
+                Rb[k, 0] * bodies[1 + 2 * i, 1]
+                + Rb[k, 1] * bodies[1 + 2 * i, 2]
+                + (Rb[k, 2] * bodies[1 + 2 * i, 3])
+            )
+        _com_acceleration(al, w, r, acc)
+        fx, fy, fz, mx, my, mz = _body_wrench(bodies, 1 + 2 * i, Rb, w, al, acc, gravity)
+        cx, cy, cz = cross(r[0], r[1], r[2], fx, fy, fz)
+        MAx, MAy, MAz = mx + cx, my + cy, mz + cz
+        # Rod: r = ρ n + R_c com, plus the sliding terms ρ̈ n + 2 ρ̇ ω × n.
+        for k in range(3):
+            r[k] = (
+                rho * Rb[k, 2]
+                + Rb[k, 0] * bodies[2 + 2 * i, 1]
+                + (Rb[k, 1] * bodies[2 + 2 * i, 2] + Rb[k, 2] * bodies[2 + 2 * i, 3])
+            )
+        _com_acceleration(al, w, r, acc)
+        wnx, wny, wnz = cross(w[0], w[1], w[2], nx, ny, nz)
+        acc[0] += rdd * nx + 2.0 * rd * wnx
+        acc[1] += rdd * ny + 2.0 * rd * wny
+        acc[2] += rdd * nz + 2.0 * rd * wnz
+        fx, fy, fz, mx, my, mz = _body_wrench(bodies, 2 + 2 * i, Rb, w, al, acc, gravity)
+        cx, cy, cz = cross(r[0], r[1], r[2], fx, fy, fz)
+        MAx += mx + cx
+        MAy += my + cy
+        MAz += mz + cz
+        tau[6 + 3 * i] = x0x * MAx + x0y * MAy + x0z * MAz
+        tau[7 + 3 * i] = y1x * MAx + y1y * MAy + y1z * MAz
+        tau[8 + 3 * i] = nx * fx + ny * fy + nz * fz
+
+
+@njit(cache=True)
+def leg_forces(p, R, W, Wd, ext, has_ext, geo, bodies, gravity, lw, q, v, a, jinv, work, tau, out):
+    """The closed chain's leg forces out (6,) N (positive = extension) that give Ẇ at (p, R, W)
+    with the external wrench ``ext`` [F, M about C] on the platform (when ``has_ext``): the
+    inverse dynamics of ``closed_chain.ClosedChainModel`` (``kinematics`` order 2, ``tree_forces``
+    in place of ``pin.rnea``, ``project_tree_forces``), in compiled code. Returns a status."""
+    st = kinematics(2, p, R, W, Wd, geo, lw, q, v, a, jinv, ROTATION_TOLERANCE)
+    if st != OK:
+        return st
+    tree_forces(R, W, Wd, geo, lw, q, v, a, bodies, gravity, work, tau)
+    return project_tree_forces(R, tau, ext, has_ext, geo, lw, jinv, out)

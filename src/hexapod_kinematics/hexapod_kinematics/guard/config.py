@@ -36,7 +36,14 @@ from typing import Any
 
 import numpy as np
 
-from hexapod_kinematics.geometry import N_LEGS, HexapodGeometry, RigidBodyInertia, RobotPreset
+from hexapod_kinematics.dynamics import kernels as dk
+from hexapod_kinematics.geometry import (
+    N_LEGS,
+    HexapodGeometry,
+    LegInertia,
+    RigidBodyInertia,
+    RobotPreset,
+)
 from hexapod_kinematics.guard import kernel as kn
 from hexapod_kinematics.inverse_kinematics import leg_kinematics
 
@@ -193,7 +200,11 @@ class GuardConfig:
     leg_radius : (6,) m. pair_active : (15,) bool, pairs (i, j), i < j, in ``kernel.PAIRS`` order.
     characteristic_length : m (see module docstring). assembly_sign : ±1.
     conditioning_warn, conditioning_stop : thresholds on 1/κ₂(J_n⁻¹).
-    mass : kg; com : (3,) m, platform frame; inertia : (3, 3) kg·m² about the COM, platform axes.
+    mass : kg; com : (3,) m, platform frame; inertia : (3, 3) kg·m² about the COM, platform axes
+        (the platform with its payload). bodies : (13, 13) the closed chain's bodies (platform +
+        payload, then each leg's cylinder and rod, ``dynamics.kernels.body_table``): the
+        actuator layer's leg forces are the machine's dynamics (``dynamics.kernels.leg_forces``,
+        the model of ``dynamics.closed_chain``), leg inertia included.
     gravity : (3,) m/s², base frame. external_wrench : (6,) [N, N·m about C], base frame.
     leg_force_max, leg_velocity_max, leg_acceleration_max : (6,) N, m/s, m/s².
     dynamic_force : bool, add the platform's inertial forces to the leg-force check along a path.
@@ -222,6 +233,7 @@ class GuardConfig:
     mass: float
     com: np.ndarray
     inertia: np.ndarray
+    bodies: np.ndarray
     gravity: np.ndarray
     external_wrench: np.ndarray
     leg_force_max: np.ndarray
@@ -239,6 +251,7 @@ class GuardConfig:
     base_frame_id: str = 'hexapod_base'
     # Validation (validate_path) and runtime parameters.
     validation_dt: float = 0.01
+    peak_dt: float = 5e-4
     min_dt: float = 1e-6
     time_tolerance: float = 1e-3
     max_samples: int = 200_000
@@ -280,6 +293,7 @@ class GuardConfig:
             mass=mass,
             com=com,
             inertia=inertia,
+            legs=preset.leg,
             gravity=preset.gravity,
             external_wrench=external_wrench,
             layers=layers,
@@ -302,6 +316,7 @@ class GuardConfig:
         mass: float = 0.0,
         com=(0.0, 0.0, 0.0),
         inertia=None,
+        legs=None,
         gravity=(0.0, 0.0, -9.81),
         external_wrench=None,
         layers: Iterable[str] | None = None,
@@ -327,6 +342,8 @@ class GuardConfig:
         ``stop_band``/``measured_stop_band``: per-check absolute stop bands, keyed by check name
         (``length``, ``base_joint``, ``distance``, ... see ``SLOT_CHECK``); default 0 (the limit).
         ``params``: validation/runtime parameters (``validation_dt``, ``time_tolerance``, ...).
+        ``legs``: a ``LegInertia`` (or six) for the legs' bodies in the leg-force check; None:
+        massless legs (the platform alone).
         """
         if not isinstance(geometry, HexapodGeometry):
             raise GuardConfigError('geometry: must be a HexapodGeometry')
@@ -471,6 +488,14 @@ class GuardConfig:
         if inertia.shape != (3, 3) or not np.all(np.isfinite(inertia)):
             raise GuardConfigError('inertia.inertia: needs a finite 3x3 matrix')
         gravity = _vec(gravity, 'inertia.gravity', n=3)
+        massless = RigidBodyInertia(0.0, np.zeros(3), np.zeros((3, 3)))
+        if legs is None:
+            legs = LegInertia(massless, massless)
+        if not isinstance(legs, (list, tuple)):
+            legs = (legs,) * N_LEGS
+        if len(legs) != N_LEGS or not all(isinstance(x, LegInertia) for x in legs):
+            raise GuardConfigError(f'inertia.leg: give one LegInertia or {N_LEGS} of them')
+        bodies = dk.body_table(RigidBodyInertia(mass, com, inertia), massless, tuple(legs))
         wrench = np.zeros(6) if external_wrench is None else _vec(external_wrench, 'wrench', n=6)
         eta = _scalar(brake_fraction, 'brake_fraction', minimum=1e-3)
         if eta > 1.0:
@@ -561,6 +586,8 @@ class GuardConfig:
         put('STOP', stop)
         put('FORCE_BOUND', force_bound)
         put('GRAVITY_MOMENT', gravity_moment)
+        put('GEO', dk.leg_frames(geometry))
+        put('BODIES', bodies)
 
         frozen = {}
         for name, value in (
@@ -573,6 +600,7 @@ class GuardConfig:
             ('pair_active', pair_active),
             ('com', com),
             ('inertia', inertia),
+            ('bodies', bodies),
             ('gravity', gravity),
             ('external_wrench', wrench),
             ('leg_force_max', f_max),
@@ -619,6 +647,7 @@ class GuardConfig:
         """A copy with validation/runtime parameters changed (not the limits: use ``build``)."""
         allowed = {
             'validation_dt',
+            'peak_dt',
             'min_dt',
             'time_tolerance',
             'max_samples',

@@ -41,6 +41,8 @@ import math
 import numba
 import numpy as np
 
+from hexapod_kinematics.dynamics.kernels import GEO_SIZE, LW_SIZE
+from hexapod_kinematics.dynamics.kernels import leg_forces as closed_chain_leg_forces
 from hexapod_kinematics.primitives import (
     ERR_POSE_NONFINITE,
     OK,
@@ -78,7 +80,7 @@ X_RHO = 0  # (6,) leg lengths, m
 X_RHO_DOT = 6  # (6,) m/s
 X_RHO_DDOT = 12  # (6,) m/s²
 X_TAU_STATIC = 18  # (6,) N, leg forces holding gravity + external wrench
-X_TAU_DYNAMIC = 24  # (6,) N, leg forces of the rigid-body platform model along the reference
+X_TAU_DYNAMIC = 24  # (6,) N, leg forces of the machine's dynamic model along the reference
 X_DET = 30  # det J⁻¹, m³ (three columns of J⁻¹ are lengths)
 X_DET_NORMALISED = 31  # det J_n⁻¹, dimensionless
 X_SIGMA_MIN = 32
@@ -109,12 +111,23 @@ S_NON_FINITE = 1
 S_NOT_A_ROTATION = 2
 
 
-WORK_SIZE = 448
 # Blocks of ``work`` used by evaluate_pose's singularity and force layers (the rest is inline).
 W_JN = 48  # (6, 6) J_n⁻¹, row-major
 W_LU = 84  # (6, 6) its LU factors (primitives.lu_factor6)
 W_F = 156  # (6,) right-hand side of a J_n⁻ᵀ solve, then its solution
 W_UINV = 180  # (6,) 1/U_kk
+# The closed chain's work arrays (dynamics.kernels.leg_forces), after runtime_check's 256..418.
+W_LW = 448  # (6, LW_SIZE)
+W_Q = W_LW + 6 * LW_SIZE  # (25,) tree configuration
+W_V = W_Q + 25  # (24,)
+W_A = W_V + 24  # (24,)
+W_JINV = W_A + 24  # (6, 6) Merlet's J⁻¹
+W_TAU = W_JINV + 36  # (24,) tree joint forces
+W_SCRATCH = W_TAU + 24  # (32,)
+W_OUT = W_SCRATCH + 32  # (6,) leg forces
+W_ZERO = W_OUT + 6  # (6,) zeros (statics)
+WORK_SIZE = W_ZERO + 6
+LEG_GEO = GEO_SIZE  # the per-leg row of dynamics.kernels' ``geo``
 
 _BLOCKS = (
     ('A', 18),
@@ -149,6 +162,8 @@ _BLOCKS = (
     ('STOP', K),
     ('FORCE_BOUND', 1),
     ('GRAVITY_MOMENT', 1),
+    ('GEO', 6 * GEO_SIZE),
+    ('BODIES', 13 * 13),
 )
 OFFSETS: dict[str, int] = {}
 _o = 0
@@ -190,6 +205,8 @@ O_BRAKE_FRACTION = OFFSETS['BRAKE_FRACTION']
 O_STOP = OFFSETS['STOP']
 O_FORCE_BOUND = OFFSETS['FORCE_BOUND']
 O_GRAVITY_MOMENT = OFFSETS['GRAVITY_MOMENT']
+O_GEO = OFFSETS['GEO']
+O_BODIES = OFFSETS['BODIES']
 
 WS_NONE = 0
 WS_CYLINDER = 1
@@ -527,58 +544,37 @@ def evaluate_pose(cf, p, R, W, Wd, enabled, want_rates, m, aux, work, iwork):
         m[I_VELOCITY + i] = cf[O_V_MAX + i] - abs(rd)
         m[I_ACCELERATION + i] = cf[O_A_MAX + i] - abs(rdd)
 
-    # Rigid-body platform (mass, COM, inertia about the COM): Newton-Euler about C.
-    # F_legs = m (a_G − g) − F_ext, a_G = a_C + α × r + Ω × (Ω × r);
-    # M_C,legs = I_w α + Ω × I_w Ω − M_ext + r × F_ext + r × F_legs, I_w = R I Rᵀ.
-    wrx, wry, wrz = cross(Ox, Oy, Oz, rx, ry, rz)
-    agx = ax_ + Ay * rz - Az * ry + Oy * wrz - Oz * wry
-    agy = ay_ + Az * rx - Ax * rz + Oz * wrx - Ox * wrz
-    agz = az_ + Ax * ry - Ay * rx + Ox * wry - Oy * wrx
-    dyn = cf[O_DYNAMIC] != 0.0
-    if not dyn:
-        agx = agy = agz = 0.0
-    Flx = mass * agx - gx - fex
-    Fly = mass * agy - gy - fey
-    Flz = mass * agz - gz - fez
-    # I_w = R I Rᵀ applied to a vector v: R (I (Rᵀ v)).
-    Iw_alpha = work[174:177]
-    Iw_omega = work[177:180]
-    if dyn:
-        for which in range(2):
-            vx = Ax if which == 0 else Ox
-            vy = Ay if which == 0 else Oy
-            vz = Az if which == 0 else Oz
-            tx = R[0, 0] * vx + R[1, 0] * vy + R[2, 0] * vz
-            ty = R[0, 1] * vx + R[1, 1] * vy + R[2, 1] * vz
-            tz = R[0, 2] * vx + R[1, 2] * vy + R[2, 2] * vz
-            ux = cf[O_INERTIA] * tx + cf[O_INERTIA + 1] * ty + cf[O_INERTIA + 2] * tz
-            uy = cf[O_INERTIA + 3] * tx + cf[O_INERTIA + 4] * ty + cf[O_INERTIA + 5] * tz
-            uz = cf[O_INERTIA + 6] * tx + cf[O_INERTIA + 7] * ty + cf[O_INERTIA + 8] * tz
-            out = Iw_alpha if which == 0 else Iw_omega
-            out[0] = R[0, 0] * ux + R[0, 1] * uy + R[0, 2] * uz
-            out[1] = R[1, 0] * ux + R[1, 1] * uy + R[1, 2] * uz
-            out[2] = R[2, 0] * ux + R[2, 1] * uy + R[2, 2] * uz
-        cx, cy, cz = cross(Ox, Oy, Oz, Iw_omega[0], Iw_omega[1], Iw_omega[2])  # Ω × I_w Ω
-        Mx = Iw_alpha[0] + cx
-        My = Iw_alpha[1] + cy
-        Mz = Iw_alpha[2] + cz
+    # The machine's dynamics: the closed chain of hexapod_kinematics.dynamics (the platform with
+    # its payload and every leg's cylinder and rod), the model the controller computes with and
+    # the plant integrates (dynamics.kernels.leg_forces: the closed-form joint motion, the tree's
+    # Newton-Euler, the projection on the legs by virtual power); statics only without
+    # ``dynamic_force``.
+    if cf[O_DYNAMIC] != 0.0:
+        Wk, Wdk = W, Wd
     else:
-        Mx = My = Mz = 0.0
-    Fx = Flx + fex
-    Fy = Fly + fey
-    Fz = Flz + fez
-    cx, cy, cz = cross(rx, ry, rz, Fx, Fy, Fz)
-    Mx += -mex + cx
-    My += -mey + cy
-    Mz += -mez + cz
-    # r × F_ext + r × F_legs = r × (F_legs + F_ext), accumulated above.
-    f[0] = Flx
-    f[1] = Fly
-    f[2] = Flz
-    f[3] = Mx / L
-    f[4] = My / L
-    f[5] = Mz / L
-    _leg_forces(cf, singular, work, iwork, aux, X_TAU_DYNAMIC, m, I_FORCE)
+        Wk = work[W_ZERO : W_ZERO + 6]
+        Wdk = Wk
+        for r in range(6):
+            Wk[r] = 0.0
+    st = closed_chain_leg_forces(
+        p, R, Wk, Wdk, cf[O_F_EXT : O_F_EXT + 6], True,
+        cf[O_GEO : O_GEO + 6 * LEG_GEO].reshape((6, LEG_GEO)),
+        cf[O_BODIES : O_BODIES + 13 * 13].reshape((13, 13)),
+        cf[O_GRAVITY : O_GRAVITY + 3],
+        work[W_LW : W_LW + 6 * LW_SIZE].reshape((6, LW_SIZE)),
+        work[W_Q : W_Q + 25], work[W_V : W_V + 24], work[W_A : W_A + 24],
+        work[W_JINV : W_JINV + 36].reshape((6, 6)), work[W_SCRATCH : W_SCRATCH + 32],
+        work[W_TAU : W_TAU + 24], work[W_OUT : W_OUT + 6],
+    )  # fmt: skip
+    if singular or st != OK:
+        for i in range(N_LEGS):
+            aux[X_TAU_DYNAMIC + i] = _INF
+            m[I_FORCE + i] = -_INF
+        return S_OK
+    for i in range(N_LEGS):
+        tau = work[W_OUT + i]
+        aux[X_TAU_DYNAMIC + i] = tau
+        m[I_FORCE + i] = cf[O_F_MAX + i] - abs(tau)
     return S_OK
 
 

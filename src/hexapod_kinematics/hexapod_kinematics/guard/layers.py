@@ -19,8 +19,14 @@ Layers, in the fixed evaluation order (cheap and exact first, digest seed-ch5-7 
    length, and why not the raw κ, seed L3288, L4081-4083); (c) static leg forces holding gravity
    plus the configured external wrench, τ = (J⁻ᵀ)⁻¹ 𝓕 (Merlet eq. 8.2), against leg_force_max.
 6. ``actuator_limits``: along the reference, ρ̇ = J⁻¹ W (eq. 5.40), ρ̈ = n·a_B + (‖v_B‖² − ρ̇²)/ρ
-   (digest §1.7, corrected eq. 5.51) and the leg forces of a rigid-body platform model
-   (Newton-Euler about C with the preset's mass, COM and inertia; leg inertia neglected).
+   (digest §1.7, corrected eq. 5.51) and the leg forces of the machine's dynamic model: the closed
+   chain of ``hexapod_kinematics.dynamics`` (platform with payload, and each leg's cylinder and
+   rod with their masses and inertias), the model the controller computes with and the plant
+   integrates, evaluated in the kernel (``dynamics.kernels.leg_forces``; equal to Pinocchio's
+   inverse dynamics to rounding, ``test_guard_dynamics.py``). Leaving the legs out understates the
+   forces by 30-50 % on the demo program (6.11 N against 11.22 N at home with 1.5 m/s² lateral).
+   The static-force slot of ``singularity`` stays the platform's statics (its Lipschitz bound is
+   derived for it); the legs' weight is in the actuator layer's forces at every sample.
 
 Every margin is in physical units (m, rad, N, m/s, m/s², or dimensionless for the two indices),
 positive inside. A slot is violated when its margin is below its stop band (default 0: the limit).

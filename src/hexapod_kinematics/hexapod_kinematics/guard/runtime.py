@@ -22,7 +22,7 @@ moving at ≤ u_i = ‖V₀‖ + ‖Ω₀‖|CB_i| along the brake, |ρ̈_i| ≤
 ‖V₀‖T/2 and angle ‖Ω₀‖T/2 of the start, which the braking band covered, so the position-dependent
 layers hold throughout. Not guaranteed by construction, but checked on every braking output and
 reported in ``GuardState.output_ok``: the leg velocity bound (|ρ̇_i| ≤ σ̇·|ρ̇_i(0)| up to the
-rotation of n_i during the brake) and the leg forces of the rigid-body model while decelerating.
+rotation of n_i during the brake) and the leg forces of the machine's dynamics while decelerating.
 
 Other checks on references: input sanity (finite, proper rotation, time not running backwards)
 and continuity with the last passed reference (a pose jump beyond 1.5 × speed × Δt plus
@@ -32,7 +32,8 @@ Caveats: the brake starts at the last passed reference's own time stamp, so the 
 output continues that reference's motion over the gap to the current time (at a regular control
 rate the gap is one period). A reference that decelerates into a limit harder than the guard's
 brake (η·leg_acceleration_max) would is refused although it would have stopped in time: a
-conservative false stop, not a safety gap. Leg inertia is not in the force estimate.
+conservative false stop, not a safety gap. The leg forces are the machine's dynamics (the closed
+chain, leg inertia included: ``layers`` item 6).
 
 An estimate the observer refused (its certificate could not exclude another assembly mode, so
 the measured pose is not known: ``update(..., estimate_fault=why)``) is a fault too: the guard

@@ -15,11 +15,17 @@ given that ``path.speed_bound`` is a true bound and ``path.sample`` returns the 
   min m ≥ (m(t_k) + m(t_k+1) − L Δt)/2. An interval whose bound is below the stop band is bisected
   (adaptive refinement) until it is certified, a sample violates, or Δt < ``min_dt`` (then the
   path is rejected as *uncertified*: conservative). A violation is located to ``time_tolerance``.
-* **Checked at samples only**: leg acceleration and the leg forces of the rigid-body model (they
-  depend on the path's acceleration and jerk, which the speed bound does not bound), and the leg
-  velocity unless v̄ + ω̄|CB_i| ≤ leg_velocity_max (then certified by the speed bound alone).
-  Samples are at most ``validation_dt`` apart (default 10 ms; coarser only for paths longer than
-  ``max_samples``/8 × ``validation_dt``) and denser where refined. A path needing more than
+* **Checked at samples only**: leg acceleration and the leg forces of the machine's dynamic model
+  (the closed chain of ``hexapod_kinematics.dynamics``, leg inertia included: the model the
+  controller and the plant use; they depend on the path's acceleration and jerk, which the speed
+  bound does not bound), and the leg velocity unless v̄ + ω̄|CB_i| ≤ leg_velocity_max (then
+  certified by the speed bound alone). Samples are at most ``validation_dt`` apart (default
+  10 ms; coarser only for paths longer than ``max_samples``/8 × ``validation_dt``) and denser
+  where refined; around every sampled peak of the leg forces (the path's largest, within
+  ``PEAK_BAND`` of it, and every leg's within ``PEAK_BAND`` of its limit) the samples are refined
+  to ``peak_dt`` (default 0.5 ms), so the reported ``peak_leg_force`` is the force the plant
+  applies along the reference to within ~1 % (a corner of the acceleration profile moves the
+  force by at most its slope × peak_dt/2 between samples). A path needing more than
   ``max_samples`` samples is rejected as uncertified.
 * The straight-segment results are exact for the declared segment; that the path follows it is
   checked at the samples (to ``path_tolerance``), not between them. The first violation time of
@@ -136,6 +142,11 @@ class ValidationResult:
     duration: float
     n_samples: int
     notes: tuple[str, ...] = ()
+    peak_leg_force: float = math.nan
+    """N: the largest |leg force| of the machine's dynamic model over the samples (refined around
+    the peaks; NaN when the rates are not checked)."""
+    peak_leg_force_time: float = math.nan
+    """s from the path start of ``peak_leg_force``."""
 
     @property
     def layer(self) -> str | None:
@@ -160,7 +171,11 @@ class ValidationResult:
             for s in self.layers
             if math.isfinite(s.min_margin)
         ]
-        return f'accepted ({self.n_samples} samples); min margins: ' + ', '.join(parts)
+        peak = ''
+        if math.isfinite(self.peak_leg_force):
+            t = self.peak_leg_force_time
+            peak = f'; peak leg force {self.peak_leg_force:.3f} N at t={t:.4f} s'
+        return f'accepted ({self.n_samples} samples); min margins: ' + ', '.join(parts) + peak
 
     def as_key_values(self) -> list[tuple[str, str]]:
         """(key, value) strings for a diagnostic_msgs/DiagnosticStatus."""
@@ -170,6 +185,7 @@ class ValidationResult:
             ('bitmask', str(self.bitmask)),
             ('duration_s', f'{self.duration:.6g}'),
             ('samples', str(self.n_samples)),
+            ('peak_leg_force_n', f'{self.peak_leg_force:.6g}'),
         ]
         for s in self.layers:
             lb = (
@@ -523,6 +539,23 @@ def _validate(config, path, duration, start_pose, check_rates, ev) -> Validation
                 LB[:, vs] = np.maximum(LB[:, vs], vel_bound)
         return LB
 
+    # Refine around the leg-force peaks (sampled only): the largest, and those near a limit.
+    if check_rates and 'actuator_limits' in config.enabled and T.size > 2:
+        while True:
+            refine = _force_peaks(config, T, AUX)
+            if refine.size == 0:
+                break
+            if T.size + refine.size > config.max_samples:
+                notes.append(f'sample budget ({config.max_samples}) exhausted at the force peaks')
+                break
+            t_new = 0.5 * (T[refine] + T[refine + 1])
+            P_n, R_n, M_n, A_n = sampler.sample(t_new)
+            order = np.argsort(np.concatenate([T, t_new]), kind='stable')
+            T = np.concatenate([T, t_new])[order]
+            P = np.concatenate([P, P_n])[order]
+            Rs = np.concatenate([Rs, R_n])[order]
+            M = np.concatenate([M, M_n])[order]
+            AUX = np.concatenate([AUX, A_n])[order]
     first_stuck = None
     while True:
         LB = lower_bounds(T, M, AUX)
@@ -560,6 +593,12 @@ def _validate(config, path, duration, start_pose, check_rates, ev) -> Validation
         Rs = np.concatenate([Rs, R_n])[order]
         M = np.concatenate([M, M_n])[order]
         AUX = np.concatenate([AUX, A_n])[order]
+
+    peak, peak_time = math.nan, math.nan
+    if check_rates and 'actuator_limits' in config.enabled:
+        forces = np.abs(AUX[:, kn.X_TAU_DYNAMIC : kn.X_TAU_DYNAMIC + 6]).max(axis=1)
+        j = int(np.argmax(forces))
+        peak, peak_time = float(forces[j]), float(T[j])
 
     N = T.size
     bad = np.nonzero((thr > M).any(axis=1))[0]
@@ -684,7 +723,39 @@ def _validate(config, path, duration, start_pose, check_rates, ev) -> Validation
         duration=duration,
         n_samples=int(N),
         notes=tuple(notes),
+        peak_leg_force=peak,
+        peak_leg_force_time=peak_time,
     )
+
+
+PEAK_BAND = 0.1
+"""Fraction: the force peaks ``validate_path`` refines are within this of the path's largest,
+or of the leg's limit."""
+
+
+def _force_peaks(config: GuardConfig, T: np.ndarray, AUX: np.ndarray) -> np.ndarray:
+    """Indices j of the intervals [T[j], T[j+1]] to bisect next: both sides of every sampled local
+    maximum of |τ_i| that is within ``PEAK_BAND`` of the path's largest leg force or of the leg's
+    limit, while the interval is longer than ``config.peak_dt``."""
+    tau = np.abs(AUX[:, kn.X_TAU_DYNAMIC : kn.X_TAU_DYNAMIC + 6])
+    if not np.all(np.isfinite(tau)):
+        return np.zeros(0, dtype=np.int64)
+    top = float(tau.max())
+    limit = config.leg_force_max
+    left = np.concatenate([np.full((1, 6), -np.inf), tau[:-1]])
+    right = np.concatenate([tau[1:], np.full((1, 6), -np.inf)])
+    local = (tau > left) & (tau >= right)  # a plateau counts once, at its start
+    relevant = (tau >= (1.0 - PEAK_BAND) * top) | (tau >= (1.0 - PEAK_BAND) * limit)
+    rows = np.unique(np.nonzero(local & relevant)[0])
+    dt = np.diff(T)
+    wide = dt > config.peak_dt
+    out = set()
+    for j in rows:
+        if j > 0 and wide[j - 1]:
+            out.add(int(j - 1))
+        if j < dt.size and wide[j]:
+            out.add(int(j))
+    return np.array(sorted(out), dtype=np.int64)
 
 
 class GeodesicPath:
