@@ -17,6 +17,10 @@ returns. Its parts:
   the estimate is old only because nobody ran; a dead observer misses measurement after
   measurement. Age is judged at the measurement before the newest one: after a stall the
   newest measurement can reach the controller before the estimate computed from it.
+- An estimate the observer withholds because its certificate refused it (``estimate_refused``:
+  another assembly mode cannot be excluded) is a reason to hold at once, on the tick it names:
+  the hold answers that tick with the legs held at that tick's measured lengths, whichever of the
+  two messages (the measurement, the observer's status) arrives first.
 - ``ServoLoop``: the modes (``computed_torque``, ``pd``, ``hold``), the latched hold (legs held at
   their measured lengths, no direct kinematics needed) and its reset, around the control law
   (``computed_torque.ComputedTorqueController``).
@@ -242,6 +246,8 @@ class ServoLoop:
         self._resume_deadline = 0
         self.resumes = 0  # resumes asked for (each one a new re-base of the reference)
         self.events: list[str] = []  # mode changes for the node to report
+        self.refused: tuple[int, str] | None = None  # (stamp, why): an estimate withheld
+        self.refused_ns = -1  # the newest tick whose estimate was withheld
 
     # --- inputs ---------------------------------------------------------------------------
 
@@ -261,6 +267,26 @@ class ServoLoop:
         self.join.add_reference(stamp, reference)
         return self._try_answer()
 
+    def estimate_refused(self, stamp: int, why: str) -> Command | None:
+        """The observer withheld its estimate of tick ``stamp`` (not certified): hold, latched
+        like the watchdog's hold. Returns the hold answering that tick once its measurement is in
+        (else ``measurement`` answers it)."""
+        self.refused_ns = max(self.refused_ns, stamp)
+        if self.mode == 'hold':
+            return None
+        self.refused = (stamp, why)
+        m = self.measured
+        if m is None or m[0] < stamp:
+            return None  # the measurement of that tick decides the held lengths: wait for it
+        return self._hold_refused(m)
+
+    def _hold_refused(self, m: tuple) -> Command | None:
+        self.enter_hold(f'estimate not certified (tick {self.refused[0]} ns): {self.refused[1]}')
+        self.refused = None
+        if m[0] <= self.last_answered_ns:
+            return None
+        return self._answered(m[0], self.law.hold(m[1], m[2]), hold=True)
+
     def measurement(self, stamp: int, lengths: np.ndarray, rates: np.ndarray) -> Command | None:
         """A measurement of the legs: the watchdog's clock, and the input of ``hold``."""
         if stamp < self.newest_measurement_ns:
@@ -273,6 +299,8 @@ class ServoLoop:
             self.newest_measurement_ns
         )
         self.newest_measurement_ns = stamp
+        if self.refused is not None and stamp >= self.refused[0] and self.mode != 'hold':
+            return self._hold_refused(self.measured)
         if stamp <= self.last_answered_ns or not (self.started or self.mode == 'hold'):
             return self._try_answer() if early else None
         if self.mode == 'hold' and self.resuming and self._resume_due(stamp):
@@ -320,6 +348,11 @@ class ServoLoop:
         m, j = self.measured, self.join
         if m is None or self.watchdog.stale(m[0], j.latest_estimate_ns, j.latest_reference_ns):
             return False, f'inputs still stale: {self.hold_reason or "no measurement"}'
+        if j.latest_estimate_ns < self.refused_ns:
+            return False, (
+                f'no certified estimate since the one withheld at tick {self.refused_ns} ns: '
+                f'{self.hold_reason}'
+            )
         rate = float(np.max(np.abs(m[2])))
         if rate > RESUME_LEG_RATE:
             return False, (
@@ -377,6 +410,7 @@ class ServoLoop:
         self.mode = self.resuming
         self.resuming = ''
         self.hold_reason = ''
+        self.refused = None
         self.law.release_hold()
         self.law.reset_integral()
         self.events.append(f'resumed {self.mode} from the measured pose')

@@ -14,6 +14,8 @@ Inputs: measurements only from the plant (``ros.sources.SourceGate``) and in sta
 ones, or ones more than ``controller.max_stamp_gap`` ahead, change nothing;
 ``hexapod_kinematics.stamps``); an estimate is answered only once its measurement has been seen;
 a reference stamped more than ``controller.max_stamp_gap`` ahead of the measurements is refused.
+``observer/status`` (dk_observer): an estimate withheld because its certificate refused it
+(reason ``uncertified``) holds the legs at once.
 
 A thin shell: which tick to answer with which inputs, the watchdog and the modes are
 ``servo_loop.ServoLoop``; the control law is ``computed_torque.ComputedTorqueController``; a
@@ -229,6 +231,9 @@ class ControllerNode(Node):
             qos = self.reference_qos if topic == 'platform/reference_safe' else self.loop_qos
             sub = self.create_subscription(msg_type, topic, callback, qos, raw=True)
         self.gate = SourceGate(self, sub, JointState, expected=fqn(self.get_namespace(), 'plant'))
+        self.create_subscription(
+            DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS
+        )
         self.create_service(Trigger, 'controller/reset', self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
 
@@ -272,6 +277,23 @@ class ControllerNode(Node):
         self._send(self.loop.twist(stamp, twist))
         if self.loop.events:
             self._report_events(stamp)
+
+    def on_observer_status(self, msg: DiagnosticStatus) -> None:
+        """dk_observer withheld an estimate its certificate refused: hold at once."""
+        if msg.level != DiagnosticStatus.ERROR:
+            return
+        values = cv.status_values(msg)
+        if values.get('reason') != 'uncertified':
+            return
+        try:
+            stamp = int(values.get('stamp_ns', ''))
+        except ValueError:
+            self._reject(f'observer/status without a stamp: {msg.message}')
+            return
+        command = self.loop.estimate_refused(stamp, msg.message)
+        if self.loop.events:
+            self._report_events(stamp)
+        self._send(command)
 
     def on_joint_states(self, data: bytes) -> None:
         if not self.gate.admit(data):

@@ -39,6 +39,7 @@ another graph on the same domain publishes it too.
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections import deque
 
@@ -535,6 +536,9 @@ class TrajectoryNode(Node):
             values.update(time=event.time, command_id=event.command_id, command=event.command)
             if event.kind in ('accepted', 'rejected') and stamp_ns is None:
                 stamp_ns = self._command_stamp
+            peak = getattr(event.verdict, 'peak_leg_force', None)  # the guard's validation
+            if peak is not None and math.isfinite(peak):
+                values['peak_leg_force'] = peak
         if stamp_ns is not None:
             values['stamp_ns'] = stamp_ns
         values['held_by'] = self.held_by

@@ -16,7 +16,9 @@ without moving, like PI's ``VMO?``.
 A controller hold (``controller/status``) is reported on ``guard/state`` (``controller``, WARN)
 while it lasts: the platform does not follow the reference then. The reference that restarts
 at rest at the measured pose when the controller resumes passes the continuity check
-(``RuntimeGuard``).
+(``RuntimeGuard``). ``observer/status``: an estimate the observer withholds because its
+certificate refused it (reason ``uncertified``) stops the guard (source
+``observer``) until the observer certifies again and ``guard/reset`` is called.
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ class GuardNode(Node):
         home = (g.home_position, g.home_rotation)
         would_accept(self.config, home, current_pose=home, frame_id=cv.BASE_FRAME)
         self.measured = None  # (stamp, p, R)
+        self.estimate_fault = ''  # why the observer refuses its estimate ('' while certified)
         self.last_reference_ns = 0
         self.reference_pose = (g.home_position, g.home_rotation)
         self.last_state_ns = -(1 << 62)
@@ -111,6 +114,9 @@ class GuardNode(Node):
         self.create_subscription(
             DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS
         )
+        self.create_subscription(
+            DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS
+        )
         self.create_service(Trigger, 'guard/reset', self.on_reset)
 
     def on_pose(self, data: bytes) -> None:
@@ -119,6 +125,13 @@ class GuardNode(Node):
         except cv.MessageError:
             return  # the observer reports its own failures
         self.measured = (stamp, p, R)
+
+    def on_observer_status(self, msg: DiagnosticStatus) -> None:
+        values = cv.status_values(msg)
+        if msg.level == DiagnosticStatus.ERROR and values.get('reason') == 'uncertified':
+            self.estimate_fault = msg.message
+        elif values.get('estimate') == 'published':
+            self.estimate_fault = ''
 
     def on_reference(self, data: bytes) -> None:
         try:
@@ -139,13 +152,14 @@ class GuardNode(Node):
             measured = (self.measured[1], self.measured[2])
         # Most ticks: the reference passes and there is nothing to report (the fast path, the
         # same decision and state as update()); the state's ticks and anything else: update().
-        if stamp - self.last_state_ns < self.state_period_ns and self.guard.try_pass(
-            stamp * 1e-9, p, R, twist, accel, measured
-        ):
+        fast = not self.estimate_fault and stamp - self.last_state_ns < self.state_period_ns
+        if fast and self.guard.try_pass(stamp * 1e-9, p, R, twist, accel, measured):
             self._send(stamp, p, R, twist, accel)
             self.passed += 1
             return
-        safe, state = self.guard.update(stamp * 1e-9, PathSample(p, R, twist, accel), measured)
+        safe, state = self.guard.update(
+            stamp * 1e-9, PathSample(p, R, twist, accel), measured, self.estimate_fault
+        )
         if safe is not None:
             self._send(stamp, safe.position, safe.rotation, safe.twist, safe.acceleration)
             if state.mode == 'passing':
