@@ -8,7 +8,7 @@ File layout (what :class:`LogWriter` writes; DESIGN.md "Logs (MCAP)", reference/
 
 - MCAP header profile ``ros2``, library ``hexapod-mcap-log/<version> mcap-python/<version>``.
 - One schema per message type: name ``pkg/msg/Type``, encoding ``ros2msg``, data the full
-  concatenated definition exactly as rosbag2 writes it (:mod:`hexapod_sim.msgdefs`).
+  concatenated definition exactly as rosbag2 writes it (:mod:`hexapod_kinematics.msgdefs`).
 - One channel per topic: message encoding ``cdr``; metadata ``offered_qos_profiles`` (a YAML list
   of QoS dicts in rosbag2's metadata-version-9 format, the Jazzy one, see
   :func:`qos_profile`) and ``topic_type_hash`` (the RIHS01 hash rosidl generated for the type;

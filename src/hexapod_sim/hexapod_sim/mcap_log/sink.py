@@ -38,7 +38,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from hexapod_sim import msgdefs
+from hexapod_kinematics import msgdefs
 from hexapod_sim.mcap_log.errors import LogError
 from hexapod_sim.mcap_log.stamps import cdr_stamp_ns, starts_with_stamp
 from hexapod_sim.mcap_log.writer import LogWriter

@@ -19,7 +19,7 @@ import mcap
 from mcap.writer import CompressionType, IndexType
 from mcap.writer import Writer as _McapWriter
 
-from hexapod_sim import msgdefs
+from hexapod_kinematics import msgdefs
 from hexapod_sim.mcap_log.errors import LogError
 from hexapod_sim.mcap_log.rosbag2 import (
     BagTopic,

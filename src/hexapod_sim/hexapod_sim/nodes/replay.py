@@ -36,7 +36,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
-from hexapod_sim import msgdefs
+from hexapod_kinematics import msgdefs
 from hexapod_sim.mcap_log import LogError, LogReader, LogTruncatedWarning
 from hexapod_sim.ros.recorder import message_class, replay_qos
 

@@ -9,6 +9,8 @@ recorded too, and subscribes to each with a QoS its publishers can match (rosbag
 ``adapt_request_to_offers``: reliable if every publisher is, transient-local if every publisher
 is, so latched topics such as ``guard/state`` deliver their last sample; a deep keep-last history
 so nothing is dropped). It records the publishers' offered QoS and type hash as channel metadata.
+Which topics, their publishers' offers and the raw subscriptions are
+:mod:`hexapod_kinematics.ros.topics`, shared with the live view.
 
 Timestamps (decided here, documented in the log's ``custom_data``):
 
@@ -28,7 +30,6 @@ SIGINT/SIGTERM into ``ExternalShutdownException``, ``run_node`` then calls ``nod
 from __future__ import annotations
 
 import functools
-import importlib
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -46,7 +47,14 @@ from rclpy.qos import (
 )
 from rclpy.serialization import deserialize_message, serialize_message
 
-from hexapod_sim import msgdefs
+from hexapod_kinematics import msgdefs
+from hexapod_kinematics.ros import topics as graph
+from hexapod_kinematics.ros.topics import (  # noqa: F401 (re-exported: the recorder's API)
+    DEFAULT_EXTRA_TOPICS,
+    INFRASTRUCTURE_TOPICS,
+    message_class,
+    type_name_of,
+)
 from hexapod_sim.mcap_log import (
     DURATION_INFINITE_NS,
     LogMessage,
@@ -56,36 +64,12 @@ from hexapod_sim.mcap_log import (
     starts_with_stamp,
 )
 
-DEFAULT_EXTRA_TOPICS = ('/clock', '/diagnostics')
-# Never recorded unless asked for by name: per-node infrastructure topics.
-INFRASTRUCTURE_TOPICS = frozenset(('/rosout', '/parameter_events'))
-
-
-# --- message classes and decoding -------------------------------------------------------------
-
-
-@functools.cache
-def message_class(type_name: str) -> type:
-    """``'geometry_msgs/msg/PoseStamped'`` -> the rclpy class (what
-    ``rosidl_runtime_py.utilities.get_message`` does; that package is not on PyPI)."""
-    pkg, ns, name = msgdefs.split_type_name(type_name)
-    try:
-        return getattr(importlib.import_module(f'{pkg}.{ns}'), name)
-    except (ImportError, AttributeError) as exc:
-        raise msgdefs.MessageDefinitionError(
-            f'message type {type_name!r} is not importable ({exc})'
-        ) from None
+# --- decoding ----------------------------------------------------------------------------------
 
 
 def deserialize(message: LogMessage) -> Any:
     """A recorded message as a real rclpy message object (``rclpy.serialization``)."""
     return deserialize_message(message.data, message_class(message.type_name))
-
-
-def type_name_of(msg_class: type) -> str:
-    """``geometry_msgs.msg.PoseStamped`` -> ``'geometry_msgs/msg/PoseStamped'``."""
-    pkg, ns = msg_class.__module__.split('.')[:2]
-    return f'{pkg}/{ns}/{msg_class.__name__}'
 
 
 # --- QoS --------------------------------------------------------------------------------------
@@ -169,16 +153,9 @@ def replay_qos(profiles: Sequence[dict[str, Any]], min_depth: int = 100) -> QoSP
 def recording_qos(publisher_profiles: Sequence[QoSProfile], depth: int = 1000) -> QoSProfile:
     """Subscription QoS that matches every publisher (rosbag2 ``adapt_request_to_offers``):
     reliable only if all publishers are reliable, transient-local only if all are; keep-last
-    ``depth`` so a burst is not dropped before the executor takes it."""
-    pubs = list(publisher_profiles)
-    reliable = bool(pubs) and all(p.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
-    latched = bool(pubs) and all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs)
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE,
-    )
+    ``depth`` so a burst is not dropped before the executor takes it
+    (:func:`hexapod_kinematics.ros.topics.subscription_qos`)."""
+    return graph.subscription_qos(publisher_profiles, depth)
 
 
 # --- the recorder -------------------------------------------------------------------------------
@@ -247,10 +224,7 @@ class TopicRecorder:
         self._discovery_period_ns = int(discovery_period * 1e9)
         self._next_maintain = 0
         self.writer = writer
-        ns = (namespace or '').strip('/')
-        self.prefix = f'/{ns}/' if ns else '/'
-        self.extra_topics = frozenset(extra_topics)
-        self.exclude = frozenset(exclude)
+        self.selection = graph.TopicSelection(namespace, extra_topics, exclude)
         self.depth = int(depth)
         self.qos = qos
         self._fixed_clock = clock
@@ -275,13 +249,6 @@ class TopicRecorder:
     def owns(self, topic: str | Publisher) -> bool:
         """``topic`` (a name or Publisher) was declared with ``own``/:meth:`add_own`."""
         return topic in self._own
-
-    def _wanted(self, topic: str) -> bool:
-        if topic in self.exclude or topic in self._subscriptions:
-            return False
-        if topic in self.extra_topics:
-            return True
-        return topic.startswith(self.prefix) and topic not in INFRASTRUCTURE_TOPICS
 
     def _ros_clock(self) -> Callable[[], int]:
         """The node's ROS time: its clock under ``use_sim_time``, else the system clock, which
@@ -313,43 +280,35 @@ class TopicRecorder:
     def _candidates(self) -> list[tuple[str, list[str]]]:
         """The graph's wanted topics not recorded yet (one graph query)."""
         own_topics = {self.writer.channel_topic(c) for c, _ in self._own.values()}
-        return [
-            (topic, types)
-            for topic, types in self.node.get_topic_names_and_types()
-            if self._wanted(topic) and topic not in own_topics and topic not in self._skipped
-        ]
+        taken = (self._subscriptions, own_topics, self._skipped)
+        return graph.graph_topics(
+            self.node, self.selection, lambda topic: any(topic in t for t in taken)
+        )
 
     def _subscribe(self, topic: str, types: list[str]) -> bool:
         """Record ``topic`` if it has a publisher (whose QoS the subscription adapts to)."""
         if topic in self._subscriptions:
             return False
-        infos = self.node.get_publishers_info_by_topic(topic)
-        if not infos:  # only subscribers so far: wait for a publisher's QoS
-            return False
-        if len(types) != 1:
-            self._skip(topic, f'has several types {types}')
-            return False
-        type_name = types[0]
         try:
-            cls = message_class(type_name)
-            type_hash = str(infos[0].topic_type_hash) or None
+            found = graph.offer(self.node, topic, types)
+            if found is None:  # only subscribers so far: wait for a publisher's QoS
+                return False
             cid = self.writer.add_channel(
                 topic,
-                type_name,
-                [qos_to_dict(i.qos_profile) for i in infos],
-                type_hash=type_hash if type_hash and type_hash.startswith('RIHS') else None,
+                found.type_name,
+                [qos_to_dict(q) for q in found.qos_profiles],
+                type_hash=found.type_hash,
             )
-        except (msgdefs.MessageDefinitionError, ValueError) as exc:
+        except (msgdefs.MessageDefinitionError, ValueError) as exc:  # TopicError too
             self._skip(topic, str(exc))
             return False
-        stamped = starts_with_stamp(self.writer.definition(type_name))
+        stamped = starts_with_stamp(self.writer.definition(found.type_name))
         callback = functools.partial(
             self._on_stamped if stamped else self._on_message, self.writer.write, cid
         )
-        qos = self.qos or recording_qos([i.qos_profile for i in infos], self.depth)
         if self.polled:
             callback = _never_called
-        sub = self.node.create_subscription(cls, topic, callback, qos, raw=True)
+        sub = graph.subscribe_raw(self.node, found, callback, self.depth, self.qos)
         self._subscriptions[topic] = sub
         if self.polled:
             self._polled.append((sub, cid, stamped))
