@@ -81,3 +81,10 @@
     # plant.true.preset (a preset file), plant.true.base_points / platform_points (18 floats, m),
     # plant.true.leg_offsets (6, m), plant.true.sensor_gains (6): the machine as built, which the
     # plant simulates (default: geometry.*); README "Calibrating a machine"
+
+    # --- foxglove (the live view: bringup --with foxglove) --------------------------------------
+    foxglove.address: 127.0.0.1       # bind address (0.0.0.0: every interface, unauthenticated)
+    foxglove.port: 8765               # ws://<address>:<port> (0: any free port, logged)
+    foxglove.discovery_period: 1.0    # s (wall) between graph scans for new topics
+    foxglove.poll_period: 0.02        # s (wall) between takes of the topics clients subscribe to
+    foxglove.depth: 500               # messages kept per topic between two takes

@@ -27,6 +27,7 @@ class Graph:
         duration=2.0,
         program='',
         without=(),
+        extras=(),
         sets=(),
         mode='lockstep',
         name=None,
@@ -50,6 +51,8 @@ class Graph:
         ]
         if without:
             argv += ['--without', ','.join(without)]
+        if extras:
+            argv += ['--with', ','.join(extras)]
         for s in sets:
             argv += ['--set', s]
         self.current = self.processes.start(name, argv)

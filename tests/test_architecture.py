@@ -164,6 +164,7 @@ PYTHON_KEYS = {
     'ruckig': 'pip:ruckig',
     'mcap': 'pip:mcap',
     'mcap_ros2': 'pip:mcap-ros2-support',
+    'foxglove': 'pip:foxglove-sdk',
 }
 
 
@@ -243,9 +244,10 @@ def _entries(block: str) -> dict[str, str]:
     return entries
 
 
-def _check_layout(block: str, where: str, complete: bool) -> None:
+def _check_layout(block: str, where: str, complete: bool, unlisted_nodes=frozenset()) -> None:
     """Every listed path exists, every ``name/`` a package entry mentions is a subpackage, its
-    node list is its ``nodes/``; ``complete``: every subpackage is mentioned too."""
+    node list is its ``nodes/`` (but for ``unlisted_nodes``); ``complete``: every subpackage is
+    mentioned too."""
     entries = _entries(block)
     for path, text in entries.items():
         assert (ROOT / path.rstrip('/')).exists(), f'{where} lists {path}, not in the tree'
@@ -263,7 +265,8 @@ def _check_layout(block: str, where: str, complete: bool) -> None:
         assert nodes, f'{where}: {pkg} names no nodes'
         listed = {n.strip() for n in nodes.group(1).split(',') if n.strip()}
         assert listed <= _node_modules(pkg) | {'cli'}, (where, pkg, listed)
-        assert _node_modules(pkg) - {'cli'} <= listed, (where, pkg, _node_modules(pkg), listed)
+        unlisted = _node_modules(pkg) - {'cli'} - set(unlisted_nodes)
+        assert unlisted <= listed, (where, pkg, _node_modules(pkg), listed)
     for pkg in PACKAGES:
         assert f'src/{pkg}' in {p.rstrip('/') for p in entries}, f'{where} leaves out {pkg}'
 
@@ -276,4 +279,13 @@ def test_readme_layout_agrees_with_the_tree():
 
 @pytest.mark.skipif(not DESIGN.is_file(), reason='../shared/DESIGN.md is not beside this clone')
 def test_design_layout_agrees_with_the_tree():
-    _check_layout(_code_block_after(DESIGN.read_text(), 'Layout'), 'DESIGN.md', complete=False)
+    # DESIGN.md's node lists predate the graph's optional extras (the live view, which it
+    # describes under "Logs (MCAP)"); the README lists every node.
+    from hexapod_control.graph import EXTRAS
+
+    _check_layout(
+        _code_block_after(DESIGN.read_text(), 'Layout'),
+        'DESIGN.md',
+        complete=False,
+        unlisted_nodes=EXTRAS,
+    )

@@ -31,6 +31,7 @@ NODES = [
     ('plant', 'hexapod_sim'),
     ('trajectory', 'hexapod_control'),
     ('controller', 'hexapod_control'),
+    ('foxglove', 'hexapod_control'),
 ]
 CLIS = [
     ('replay', 'hexapod_sim'),
@@ -126,6 +127,8 @@ def test_installed_node_starts_and_stops_on_sigint(
     cmd = f'exec {exe_path} --ros-args -r __ns:=/hexapod --params-file {params}'
     if exe == 'plant':
         cmd += ' -p recording.enabled:=false'
+    if exe == 'foxglove':  # a free port: never 8765, which another run may hold
+        cmd += ' -p foxglove.port:=0'
     proc = subprocess.Popen(
         _sourced(colcon_install, cmd),
         env=ros_env,

@@ -27,17 +27,21 @@ FREE_STRINGS = {
     'plant.trace_path',
     'plant.summary_path',
     'plant.true.preset',  # the machine as built: a preset name or a path
+    'foxglove.address',  # a host name or an IP address
 }
 """String parameters that are names or paths, not a choice among fixed values."""
 NUMERIC = (ParameterType.PARAMETER_INTEGER, ParameterType.PARAMETER_DOUBLE)
 
 
 def _build(spec, context, overrides=(), log=None):
-    """The node of ``spec`` with these parameter overrides (the plant records to ``log``)."""
+    """The node of ``spec`` with these parameter overrides (the plant records to ``log``; the
+    live view serves on a free port, so that parallel runs never collide on 8765)."""
     if spec.name == 'plant':
         recording = [Parameter('recording.path', value=str(log))] if log else []
         enabled = Parameter('recording.enabled', value=log is not None)
         overrides = [enabled, *recording, *overrides]
+    if spec.name == 'foxglove':
+        overrides = [Parameter('foxglove.port', value=0), *overrides]
     return spec.node_class()(context=context, parameter_overrides=list(overrides))
 
 

@@ -3,7 +3,7 @@
 <package format="3">
   <name>hexapod_control</name>
   <version>0.1.0</version>
-  <description>Trajectory generation (Ruckig) and computed-torque control of the 6-UPS on the machine model of hexapod_kinematics; nodes trajectory, controller; the bringup (launcher and ROS launch file), which also starts the hexapod_sim plant when it is installed.</description>
+  <description>Trajectory generation (Ruckig) and computed-torque control of the 6-UPS on the machine model of hexapod_kinematics; nodes trajectory, controller, foxglove (the live view over the Foxglove WebSocket protocol); the bringup (launcher and ROS launch file), which also starts the hexapod_sim plant when it is installed.</description>
   <maintainer email="hexapod@example.org">hexapod developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -21,7 +21,7 @@
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- From PyPI, not rosdep (pip installs them; the Dockerfile too). pip: numba ruckig -->
+  <!-- From PyPI, not rosdep (pip installs them; the Dockerfile too). pip: numba ruckig foxglove-sdk -->
   <!-- The whole-graph entry points (bringup with the plant, demo) use hexapod_sim when it is
        installed; the controller itself installs and runs without the simulator. -->
 

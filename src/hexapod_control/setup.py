@@ -21,13 +21,15 @@ setup(
     maintainer_email='hexapod@example.org',
     description=(
         'Trajectory generation (Ruckig) and computed-torque control of the 6-UPS; nodes '
-        'trajectory, controller; the bringup (launcher and ROS launch file).'
+        'trajectory, controller, foxglove (the live view); the bringup (launcher and ROS '
+        'launch file).'
     ),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
             'trajectory = hexapod_control.nodes.trajectory:main',
             'controller = hexapod_control.nodes.controller:main',
+            'foxglove = hexapod_control.nodes.foxglove:main',
             'bringup = hexapod_control.bringup:main',
             'hexapod = hexapod_control.nodes.cli:main',
         ],

@@ -2,7 +2,7 @@
 
     bringup [--layout processes|composed] [--executor events|single]
             [--params-file config/hexapod.yaml] [--namespace hexapod]
-            [--nodes a,b,...] [--without guard] [--set node:param=value ...]
+            [--nodes a,b,...] [--without guard] [--with foxglove] [--set node:param=value ...]
 
 ``processes`` (default) is what ``ros2 run`` / ``ros2 launch`` give: one process per node, one
 params file, SIGINT/SIGTERM forwarded, children reaped, a node that fails is reported and stops
@@ -10,6 +10,11 @@ the graph. ``composed`` puts the same node classes in one process on one executo
 component container); the plant's loop drives it. Either way the graph ends when the plant ends
 (its ``timing.duration``) or on SIGINT. ROS installs use ``ros2 launch hexapod_control
 hexapod.launch.py``, which reads the same node list (``hexapod_control.graph``).
+
+``--with`` adds extras (a comma list; today ``foxglove``, the live view): each runs in a process
+of its own in every layout (never on the loop's executor, so it costs the loop's thread
+nothing), starts before the loop, stops with it, and an extra that fails is reported while the
+loop goes on.
 """
 
 from __future__ import annotations
@@ -25,7 +30,14 @@ from pathlib import Path
 
 import yaml
 
-from hexapod_control.graph import DEFAULT_NAMESPACE, DEFAULT_PARAMS, GRAPH, NodeSpec, select
+from hexapod_control.graph import (
+    DEFAULT_NAMESPACE,
+    DEFAULT_PARAMS,
+    EXTRAS,
+    GRAPH,
+    NodeSpec,
+    select,
+)
 from hexapod_kinematics.geometry import PresetError, find_config_file
 from hexapod_kinematics.ros.executor import EXECUTORS, run_graph
 from hexapod_kinematics.ros.params import ConfigError
@@ -46,6 +58,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--namespace', default=DEFAULT_NAMESPACE)
     p.add_argument('--nodes', default=None, help='comma-separated subset of the graph')
     p.add_argument('--without', default=None, help='comma-separated nodes to leave out')
+    p.add_argument(
+        '--with',
+        dest='extras',
+        default=None,
+        help=f'comma-separated extras to start as well: {", ".join(EXTRAS)}',
+    )
     p.add_argument(
         '--set',
         action='append',
@@ -98,32 +116,79 @@ def _node_ros_args(spec: NodeSpec, specs, params: list[Path], namespace: str) ->
     return args
 
 
-def run_processes(specs, params: list[Path], namespace: str, executor: str) -> int:
-    """One process per node; returns the graph's exit code (0 when the plant ended normally)."""
-    bin_dir = Path(sys.prefix) / 'bin'
-    procs: dict[str, subprocess.Popen] = {}
-    stopping = False
+class Children:
+    """Node processes started by this launcher: SIGINT/SIGTERM forwarded while they run, every
+    one stopped (SIGINT, then SIGKILL after 10 s) and reaped by :meth:`stop`. (In the composed
+    layout rclpy takes over both signals for the graph in this process; its end stops the
+    children.)"""
 
-    def forward(signum, _frame):
-        nonlocal stopping
-        stopping = True
-        for proc in procs.values():
+    def __init__(self):
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.extras: set[str] = set()
+        self.stopping = False
+        self.reported: set[str] = set()
+        self._old = {s: signal.signal(s, self._forward) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def _forward(self, signum, _frame):
+        self.stopping = True
+        for proc in self.procs.values():
             if proc.poll() is None:
                 proc.send_signal(signum)
 
-    old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    def start(self, spec: NodeSpec, specs, params: list[Path], namespace: str, executor: str):
+        exe = Path(sys.prefix) / 'bin' / spec.executable
+        cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', spec.module]
+        cmd += ['--executor', executor]
+        cmd += _node_ros_args(spec, specs, params, namespace)
+        self.procs[spec.name] = subprocess.Popen(cmd, env=dict(os.environ))
+        if spec.extra:
+            self.extras.add(spec.name)
+
+    def failed(self) -> dict[str, int]:
+        """The loop nodes that exited with an error; an extra that did is reported once."""
+        out = {}
+        for name, proc in self.procs.items():
+            rc = proc.poll()
+            if rc is None or rc in (0, -signal.SIGINT):
+                continue
+            if name not in self.extras:
+                out[name] = rc
+            elif name not in self.reported and not self.stopping:
+                self.reported.add(name)
+                print(
+                    f'[bringup] extra {name} exited with code {rc}; the loop goes on',
+                    file=sys.stderr,
+                    flush=True,
+                )
+        return out
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for name, proc in self.procs.items():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                print(f'[bringup] node {name} ignored SIGINT; killing it', file=sys.stderr)
+                proc.kill()
+                proc.wait()
+        for s, handler in self._old.items():
+            signal.signal(s, handler)
+
+
+def run_processes(specs, params: list[Path], namespace: str, executor: str) -> int:
+    """One process per node; returns the graph's exit code (0 when the plant ended normally)."""
+    children = Children()
     code = 0
     try:
-        for spec in specs:
-            exe = bin_dir / spec.executable
-            cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', spec.module]
-            cmd += ['--executor', executor]
-            cmd += _node_ros_args(spec, specs, params, namespace)
-            procs[spec.name] = subprocess.Popen(cmd, env=dict(os.environ))
+        for spec in sorted(specs, key=lambda s: not s.extra):  # the extras first
+            children.start(spec, specs, params, namespace, executor)
+        loop = {s.name for s in specs if not s.extra}
         while True:
-            finished = {n: p.returncode for n, p in procs.items() if p.poll() is not None}
-            failed = {n: rc for n, rc in finished.items() if rc not in (0, -signal.SIGINT)}
-            if failed and not stopping:
+            failed = children.failed()
+            if failed and not children.stopping:
                 for n, rc in failed.items():
                     print(
                         f'[bringup] node {n} exited with code {rc}; stopping the graph',
@@ -132,28 +197,18 @@ def run_processes(specs, params: list[Path], namespace: str, executor: str) -> i
                     )
                 code = 1
                 break
-            if 'plant' in finished or stopping or len(finished) == len(procs):
+            finished = {n for n, p in children.procs.items() if p.poll() is not None}
+            if 'plant' in finished or children.stopping or loop <= finished:
                 break
             time.sleep(0.05)
     finally:
-        for proc in procs.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 10.0
-        for name, proc in procs.items():
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                print(f'[bringup] node {name} ignored SIGINT; killing it', file=sys.stderr)
-                proc.kill()
-                proc.wait()
-        for s, handler in old.items():
-            signal.signal(s, handler)
+        children.stop()
     return code
 
 
 def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) -> int:
-    """Every node of ``specs`` in this process on one executor."""
+    """Every loop node of ``specs`` in this process on one executor; the extras each in a
+    process of their own (started first, stopped when the loop ends)."""
     remap = 'guard' not in {s.name for s in specs}
 
     def factory(spec: NodeSpec):
@@ -166,13 +221,24 @@ def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) 
         return build
 
     argv = ['bringup', *_node_ros_args(GRAPH[0], GRAPH, params, namespace)]
-    return run_graph([factory(spec) for spec in specs], argv, executor_kind)
+    loop = [factory(spec) for spec in specs if not spec.extra]
+    extras = [spec for spec in specs if spec.extra]
+    if not extras:
+        return run_graph(loop, argv, executor_kind)
+    children = Children()
+    try:
+        for spec in extras:
+            children.start(spec, specs, params, namespace, executor_kind)
+        return run_graph(loop, argv, executor_kind)
+    finally:
+        children.failed()  # an extra that failed is reported
+        children.stop()
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        specs = select(args.nodes, args.without)
+        specs = select(args.nodes, args.without, args.extras)
         params = [find_config_file(args.params_file)]
         extra = write_overrides(_overrides(args.set, specs))
     except (ValueError, PresetError) as exc:

@@ -2,7 +2,9 @@
 (``launch/hexapod.launch.py``) both read this list.
 
 Each entry names the ROS package, the executable (= node name = module, STYLE.md), and the node
-class that the composed layout instantiates in one process.
+class that the composed layout instantiates in one process. The extras (the live view) start
+only when asked for (``bringup --with foxglove``, ``with:=foxglove``) and always in a process of
+their own, never on the loop's executor.
 """
 
 from __future__ import annotations
@@ -24,6 +26,9 @@ class NodeSpec:
     cls: str
     drives_time: bool = False
     """True for the plant: in the composed layout its ``run(executor)`` is the process's loop."""
+    extra: bool = False
+    """An optional extra: started only when asked for (``--with``), in a process of its own in
+    every layout, and its failure is reported without stopping the loop."""
 
     @property
     def name(self) -> str:
@@ -50,18 +55,40 @@ GRAPH: tuple[NodeSpec, ...] = (
         'hexapod_control', 'trajectory', 'hexapod_control.nodes.trajectory', 'TrajectoryNode'
     ),
     NodeSpec('hexapod_sim', 'plant', 'hexapod_sim.nodes.plant', 'PlantNode', drives_time=True),
+    NodeSpec(
+        'hexapod_control', 'foxglove', 'hexapod_control.nodes.foxglove', 'FoxgloveNode', extra=True
+    ),
 )
-"""Start order: consumers first, the plant (which waits for the loop to close) last."""
+"""The loop's nodes in start order (consumers first, the plant, which waits for the loop to
+close, last), then the extras."""
+
+EXTRAS = tuple(s.name for s in GRAPH if s.extra)
 
 
-def select(names: str | None = None, without: str | None = None) -> tuple[NodeSpec, ...]:
-    """The graph restricted to comma-separated ``names`` and/or minus ``without``."""
-    known = {s.name for s in GRAPH}
-    chosen = (
-        [s.strip() for s in names.split(',') if s.strip()] if names else [s.name for s in GRAPH]
-    )
-    dropped = {s.strip() for s in without.split(',') if s.strip()} if without else set()
+def _names(text: str | None) -> list[str]:
+    return [s.strip() for s in text.split(',') if s.strip()] if text else []
+
+
+def select(
+    names: str | None = None, without: str | None = None, extras: str | None = None
+) -> tuple[NodeSpec, ...]:
+    """The loop's nodes restricted to comma-separated ``names`` and/or minus ``without``, plus
+    the comma-separated ``extras`` (``--with``)."""
+    known = {s.name for s in GRAPH if not s.extra}
+    chosen = _names(names) or sorted(known)
+    dropped = set(_names(without))
     unknown = (set(chosen) | dropped) - known
     if unknown:
         raise ValueError(f'unknown node(s) {sorted(unknown)}; the graph has {sorted(known)}')
-    return tuple(s for s in GRAPH if s.name in chosen and s.name not in dropped)
+    added = set(_names(extras))
+    if added - set(EXTRAS):
+        raise ValueError(
+            f'unknown extra(s) {sorted(added - set(EXTRAS))}; --with takes {list(EXTRAS)}'
+        )
+
+    def wanted(spec: NodeSpec) -> bool:
+        if spec.extra:
+            return spec.name in added
+        return spec.name in chosen and spec.name not in dropped
+
+    return tuple(s for s in GRAPH if wanted(s))
