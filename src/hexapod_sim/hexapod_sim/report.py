@@ -1,6 +1,7 @@
 """``report``: a metrics table and a figure of tracking error and leg forces for any hexapod log.
 
     report run.mcap [--png out.png | --no-png] [--json out.json] [--namespace hexapod]
+                    [--markers scene.png [--markers-at T,T,...]]
 
 Reads the log with :class:`hexapod_sim.mcap_log.LogReader` and decodes with mcap_ros2's
 DecoderFactory from the log's own schemas (no ROS import). Topics are relative to the namespace
@@ -461,6 +462,12 @@ def main(args: Sequence[str] | None = None) -> int:
     p.add_argument('--no-png', action='store_true', help='do not write a figure')
     p.add_argument('--json', help='also write the metrics as JSON here')
     p.add_argument('--namespace', default='hexapod', help="topic namespace ('' for none)")
+    p.add_argument(
+        '--markers', help='also draw visualization/markers (the 3D scene) into this PNG'
+    )
+    p.add_argument(
+        '--markers-at', default=None, help='comma-separated times, s from the log start'
+    )
     opts = p.parse_args(sys.argv[1:] if args is None else list(args))
     try:
         series = read_series(opts.file, opts.namespace)
@@ -474,6 +481,15 @@ def main(args: Sequence[str] | None = None) -> int:
     if not opts.no_png:
         out = plot(series, opts.png or Path(opts.file).with_suffix('.png'), metrics)
         print(f'figure: {out}')
+    if opts.markers:
+        from hexapod_sim import scene
+
+        try:
+            times = [float(t) for t in opts.markers_at.split(',')] if opts.markers_at else None
+            print(f'scene: {scene.render(opts.file, opts.markers, times, opts.namespace)}')
+        except (ValueError, LogError) as exc:
+            print(f'report: error: --markers: {exc}', file=sys.stderr)
+            return 2
     if opts.json:
         Path(opts.json).parent.mkdir(parents=True, exist_ok=True)
         Path(opts.json).write_text(json.dumps(metrics, indent=2) + '\n')
