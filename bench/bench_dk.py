@@ -30,6 +30,7 @@ from hexapod_kinematics import dk_compiled as dkc
 from hexapod_kinematics.direct_kinematics import DirectKinematics
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_kinematics, leg_lengths_batch
+from hexapod_kinematics.progress import Progress
 from hexapod_kinematics.rotations import exp_so3, hat, rot_x, rot_y, rot_z
 
 HERE = Path(__file__).resolve().parent
@@ -331,6 +332,7 @@ def rows(
     Pc, Rc, rhoc = workspace_poses(preset, n_cold)
     p0, R0 = P[0], Rs[0]
     table: list[dict] = []
+    progress = Progress('bench_dk', 11, 'rows')
 
     def add(
         name, ns, it, poses=None, residual=math.nan, n=None, note='', cold=None, pose_error=None
@@ -354,6 +356,7 @@ def rows(
         }
         row.update(cold or {})
         table.append(row)
+        progress.advance(detail=name)
         return row
 
     def residual_of(poses, rho_k):
@@ -552,6 +555,7 @@ def rows(
         cold=cold,
     )
 
+    progress.close()
     for row in table:
         row['ratio'] = row['median_us'] / ours['median_us']
     return table

@@ -33,6 +33,7 @@ from hexapod_kinematics.guard import (
 from hexapod_kinematics.guard import kernel as kn
 from hexapod_kinematics.inverse_kinematics import leg_kinematics
 from hexapod_kinematics.path import GENERAL, PathSample, PathSegment
+from hexapod_kinematics.progress import Progress
 from hexapod_kinematics.rotations import exp_so3
 
 TARGET_US = 50.0
@@ -189,8 +190,10 @@ def rows(quick: bool = False) -> list[dict]:
     work, iwork = np.zeros(kn.WORK_SIZE), np.zeros(6, dtype=np.int64)
     band, iout = np.empty(kn.K), np.zeros(3, dtype=np.int64)
     out: list[dict] = []
+    progress = Progress('bench_guard', 11, 'rows')
 
     def add(name, med_p90, target=None, note=''):
+        progress.advance(detail=name)
         out.append(
             {
                 'name': name,
@@ -314,6 +317,7 @@ def rows(quick: bool = False) -> list[dict]:
                 'note': f'skipped: {exc}',
             }
         )
+    progress.close()
     for row in out:
         row['ratio'] = row['median_us'] / base[0]
     return out

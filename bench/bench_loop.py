@@ -66,6 +66,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from hexapod_kinematics.progress import Progress
+
 PRESET = 'inria_left_hand'
 PROGRAM = 'demo_program.yaml'
 NAMESPACE = 'hexapod'
@@ -75,8 +77,14 @@ SEARCH_MAX_MISS = 0.01
 _LOG_LINE = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] \[[\w.]*plant\]: (.*)$')
 
 
-def _progress(msg: str) -> None:
-    print(f'[bench_loop] {msg}', file=sys.stderr, flush=True)
+RUNS = Progress('bench_loop', enabled=False)
+"""The runs' progress bar (``main`` sets the real one); every run also writes two lines."""
+
+
+def _progress(msg: str, done: bool = False) -> None:
+    RUNS.write(f'[bench_loop] {msg}')
+    if done:
+        RUNS.advance(detail=msg.strip())
 
 
 # --- running things ---------------------------------------------------------------------------
@@ -266,7 +274,7 @@ def graph_run(
         outcome.wall_s = time.monotonic() - t0
         outcome.other_cpu, outcome.steal = meter.stop()
         _finish(outcome, code, out, summary)
-    _progress(f'  {_brief(outcome)}')
+    _progress(f'  {_brief(outcome)}', done=True)
     return outcome
 
 
@@ -335,7 +343,7 @@ def probe_run(duration: float, composed: bool = False, integrator: str = 'rk4') 
             outcome.tail = _tail(out)
         if outcome.error and probe:
             outcome.tail += '\n--- probe:\n' + _tail(probe_out, 6)
-    _progress(f'  {_brief(outcome)}')
+    _progress(f'  {_brief(outcome)}', done=True)
     return outcome
 
 
@@ -644,7 +652,11 @@ def main(argv: list[str] | None = None) -> int:
     if opts.probe:
         return probe_main(opts.executor)
     started = time.monotonic()
+    global RUNS
+    # an upper bound: the rate searches may stop early
+    RUNS = Progress('bench_loop', 13 if opts.quick else 5 + 2 + 2 * len(LADDER) + 4, 'runs')
     table = rows(quick=opts.quick, seconds=opts.seconds)
+    RUNS.close()
     print(format_rows(table))
     print(f'\n{len(table)} rows, {time.monotonic() - started:.0f} s wall, {os.cpu_count()} CPUs')
     return 0

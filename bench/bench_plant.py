@@ -21,6 +21,7 @@ import pinocchio as pin
 from hexapod_kinematics.dynamics.closed_chain import ClosedChainModel
 from hexapod_kinematics.dynamics.merlet import MerletModel
 from hexapod_kinematics.geometry import load_preset
+from hexapod_kinematics.progress import Progress
 from hexapod_sim.plant import PlantConfig, PlantSimulator
 from hexapod_sim.sensors import SensorConfig
 
@@ -91,9 +92,11 @@ def rows(quick: bool = False) -> list[dict]:
     p, R, W, Wd = _state(preset)
     f = model.gravity_forces(p, R) + 0.3
     out: list[dict] = []
+    progress = Progress('bench_plant', 16, 'rows')
 
     def add(name, stats, note=''):
         out.append({'name': name, 'median_us': stats[0], 'p99_us': stats[1], 'note': note})
+        progress.advance(detail=name)
 
     q = model.configuration(p, R)
     v = model.velocity(p, R, W)
@@ -168,6 +171,7 @@ def rows(quick: bool = False) -> list[dict]:
             (med, p99),
             f'real-time factor {dt * 1e6 / med:.1f}x (p99 tick: {dt * 1e6 / p99:.1f}x)',
         )
+    progress.close()
     base = out[0]['median_us']
     for row in out:
         row['ratio'] = row['median_us'] / base

@@ -436,18 +436,25 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--quick', action='store_true', help='fewer messages (noisier)')
     opts = p.parse_args(sys.argv[1:] if argv is None else argv)
-    print(format_rows(rows(quick=opts.quick)))
-    print()
-    print(format_loop_rows(loop_rows(1.5 if opts.quick else 4.0)))
-    print()
+    from hexapod_kinematics.progress import Progress
     from hexapod_kinematics.ros.domain import private_domain
 
+    progress = Progress('bench_recorder', 3, 'tables', detail='cost per message')
+    print(format_rows(rows(quick=opts.quick)))
+    print()
+    progress.advance(detail='a 1 kHz loop recording')
+    print(format_loop_rows(loop_rows(1.5 if opts.quick else 4.0)))
+    print()
+    progress.advance(detail='receiving over DDS')
     with private_domain() as domain:
         import os
 
         os.environ['ROS_DOMAIN_ID'] = str(domain)
         os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-        print(format_receive_rows(receive_rows(1000 if opts.quick else 5000)))
+        table = receive_rows(1000 if opts.quick else 5000)
+    progress.advance()
+    progress.close()
+    print(format_receive_rows(table))
     return 0
 
 

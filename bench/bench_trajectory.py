@@ -17,6 +17,7 @@ import ruckig
 from hexapod_control.trajectory_generator import TrajectoryGenerator, TrajectoryLimits
 from hexapod_control.trajectory_program import EXAMPLE_PROGRAM, compile_program, parse_program
 from hexapod_kinematics.geometry import load_preset
+from hexapod_kinematics.progress import Progress
 from hexapod_kinematics.rotations import exp_so3
 
 DT = 0.001
@@ -74,6 +75,7 @@ def rows() -> list[dict]:
     home = preset.geometry.home_position
     base_step, base_replan = _ruckig_baselines(limits, home)
 
+    progress = Progress('bench_trajectory', 3, 'measurements', detail='pose move')
     # update() stepping along a point-to-point move: a 170 deg rotation (4 s) plus a translation,
     # timed only while it moves.
     g = TrajectoryGenerator(limits, DT, home, np.eye(3))
@@ -87,6 +89,7 @@ def rows() -> list[dict]:
         g.update(k * DT)
         step_pose.append(time.perf_counter_ns() - t0)
 
+    progress.advance(detail='demo circle')
     # update() stepping along the demo circle (quintic waypoint path).
     program = parse_program(EXAMPLE_PROGRAM)
     t0 = time.perf_counter_ns()
@@ -105,6 +108,7 @@ def rows() -> list[dict]:
         g.update(k * DT)
         step_circle.append(time.perf_counter_ns() - t0)
 
+    progress.advance(detail='replanning every tick')
     # command_pose() + update() every tick: a new plan from the moving state each tick.
     g = TrajectoryGenerator(limits, DT, home, np.eye(3))
     replan = []
@@ -116,6 +120,7 @@ def rows() -> list[dict]:
         replan.append(time.perf_counter_ns() - t0)
         g.pop_events()
 
+    progress.close()
     out = []
     bs, br = _stats(base_step), _stats(base_replan)
 

@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_kinematics.progress import Progress
 from hexapod_sim.mcap_log import LogError, LogReader, LogTruncatedWarning, decoded_messages
 
 LEG_NAMES = tuple(f'leg_{i}' for i in range(1, 7))
@@ -107,9 +108,9 @@ class RunSeries:
     warnings: list[str] = field(default_factory=list)
 
 
-def _poses(reader: LogReader, topic: str, trajectory: bool) -> PoseSeries:
+def _poses(messages, trajectory: bool) -> PoseSeries:
     t, p, q = [], [], []
-    for _, msg in decoded_messages(reader, topic):
+    for _, msg in messages:
         if trajectory:
             if not msg.points or not msg.points[0].transforms:
                 continue
@@ -128,9 +129,9 @@ def _poses(reader: LogReader, topic: str, trajectory: bool) -> PoseSeries:
     )
 
 
-def _forces(reader: LogReader, topic: str) -> ForceSeries:
+def _forces(messages) -> ForceSeries:
     t, f = [], []
-    for _, msg in decoded_messages(reader, topic):
+    for _, msg in messages:
         effort = list(msg.effort)
         if not effort:
             continue
@@ -154,8 +155,9 @@ def _number(text: str) -> float:
         return math.nan
 
 
-def read_series(path: str | Path, namespace: str = 'hexapod') -> RunSeries:
-    """Decode the topics the report needs from the log at ``path``."""
+def read_series(path: str | Path, namespace: str = 'hexapod', progress: bool = False) -> RunSeries:
+    """Decode the topics the report needs from the log at ``path`` (``progress``: show it on
+    stderr, ``hexapod_kinematics.progress``)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always', LogTruncatedWarning)
         warnings.simplefilter('always', UserWarning)
@@ -168,17 +170,27 @@ def read_series(path: str | Path, namespace: str = 'hexapod') -> RunSeries:
             if name in topics and topics[name].message_count:
                 ref_topic = name
                 break
-        reference = _poses(reader, ref_topic, True) if ref_topic else PoseSeries.empty()
         truth_topic = topic_name(namespace, 'platform/pose_truth')
-        truth = _poses(reader, truth_topic, False) if truth_topic in topics else PoseSeries.empty()
         cmd_topic = topic_name(namespace, 'legs/effort_command')
-        command = _forces(reader, cmd_topic) if cmd_topic in topics else ForceSeries.empty()
         js_topic = topic_name(namespace, 'legs/joint_states')
-        applied = _forces(reader, js_topic) if js_topic in topics else ForceSeries.empty()
-        iterations, residual = [], []
         obs_topic = topic_name(namespace, 'observer/status')
+        read = [t for t in (ref_topic, truth_topic, cmd_topic, js_topic, obs_topic) if t]
+        read.append('/diagnostics')
+        total = sum(topics[t].message_count for t in read if t in topics)
+        meter = Progress('report', total, 'messages decoded', enabled=progress)
+
+        def decoded(topic: str):
+            return meter.track(decoded_messages(reader, topic), detail=topic)
+
+        reference = _poses(decoded(ref_topic), True) if ref_topic else PoseSeries.empty()
+        truth = (
+            _poses(decoded(truth_topic), False) if truth_topic in topics else PoseSeries.empty()
+        )
+        command = _forces(decoded(cmd_topic)) if cmd_topic in topics else ForceSeries.empty()
+        applied = _forces(decoded(js_topic)) if js_topic in topics else ForceSeries.empty()
+        iterations, residual = [], []
         if obs_topic in topics:
-            for _, st in decoded_messages(reader, obs_topic):
+            for _, st in decoded(obs_topic):
                 values = {kv.key: kv.value for kv in st.values}
                 if 'iterations' in values:
                     iterations.append(_number(values['iterations']))
@@ -186,11 +198,12 @@ def read_series(path: str | Path, namespace: str = 'hexapod') -> RunSeries:
                     residual.append(_number(values['residual']))
         plant_status = None
         if '/diagnostics' in topics:
-            for _, arr in decoded_messages(reader, '/diagnostics'):
+            for _, arr in decoded('/diagnostics'):
                 for st in arr.status:
                     values = {kv.key: kv.value for kv in st.values}
                     if 'latency_p50_us' in values:
                         plant_status = values
+        meter.close()
         return RunSeries(
             path=str(path),
             namespace=namespace,
@@ -470,7 +483,7 @@ def main(args: Sequence[str] | None = None) -> int:
     )
     opts = p.parse_args(sys.argv[1:] if args is None else list(args))
     try:
-        series = read_series(opts.file, opts.namespace)
+        series = read_series(opts.file, opts.namespace, progress=True)
     except LogError as exc:
         print(f'report: error: {exc}', file=sys.stderr)
         return 2

@@ -253,6 +253,7 @@ def run_calibration(opts) -> tuple[int, dict]:
             rate_threshold=opts.rate_threshold,
             settle=opts.settle,
             min_samples=opts.min_samples,
+            progress=True,
         )
     except CalibrationError as exc:
         return _fail(prog, str(exc)), {}

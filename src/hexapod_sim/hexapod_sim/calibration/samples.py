@@ -24,6 +24,7 @@ import warnings
 import numpy as np
 
 from hexapod_kinematics.geometry import LEG_NAMES, N_LEGS
+from hexapod_kinematics.progress import Progress
 from hexapod_sim.calibration.identification import CalibrationError, PoseSet
 from hexapod_sim.mcap_log import LogError, LogReader, decoded_messages
 from hexapod_sim.sensors import orientation_measured
@@ -86,7 +87,7 @@ def _stamp(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def _read(reader: LogReader, namespace: str):
+def _read(reader: LogReader, namespace: str, progress: bool = False):
     js_topic = topic_name(namespace, JOINT_STATES)
     tr_topic = topic_name(namespace, POSE_MEASURED)
     topics = reader.topics
@@ -100,8 +101,14 @@ def _read(reader: LogReader, namespace: str):
             'with the tracker on: plant.tracker.rate > 0, e.g. bringup --set '
             'plant:plant.tracker.rate=500)'
         )
+    meter = Progress(
+        'calibrate',
+        topics[js_topic].message_count + topics[tr_topic].message_count,
+        'messages decoded',
+        enabled=progress,
+    )
     stamps, positions, rates = [], [], []
-    for _, msg in decoded_messages(reader, js_topic):
+    for _, msg in meter.track(decoded_messages(reader, js_topic), detail=js_topic):
         names = list(msg.name)
         if len(msg.position) != len(names) or not set(LEG_NAMES) <= set(names):
             continue
@@ -113,13 +120,14 @@ def _read(reader: LogReader, namespace: str):
     if not stamps:
         raise CalibrationError(f'{reader.path}: {js_topic} has no message with leg_1..leg_6')
     t_stamps, t_p, t_q, t_oriented = [], [], [], []
-    for _, msg in decoded_messages(reader, tr_topic):
+    for _, msg in meter.track(decoded_messages(reader, tr_topic), detail=tr_topic):
         pose = msg.pose.pose
         t_stamps.append(_stamp(msg.header))
         t_p.append((pose.position.x, pose.position.y, pose.position.z))
         o = pose.orientation
         t_q.append((o.x, o.y, o.z, o.w))
         t_oriented.append(orientation_measured(msg.pose.covariance))
+    meter.close()
     t = np.asarray(stamps, np.int64)
     t, first = np.unique(t, return_index=True)  # a repeated tick (the start handshake): once
     legs = (np.asarray(positions, float)[first], np.asarray(rates, float)[first])
@@ -171,9 +179,11 @@ def read_static_poses(
     rate_threshold: float = 1e-5,
     settle: float = 0.1,
     min_samples: int = 5,
+    progress: bool = False,
 ) -> StaticPoses:
     """The static poses of the log at ``path`` (module docstring). ``CalibrationError`` names
-    what is missing (the log, its leg readings, its tracker poses)."""
+    what is missing (the log, its leg readings, its tracker poses). ``progress``: show the
+    decoding's progress on stderr."""
     if not (rate_threshold > 0.0 and settle >= 0.0 and min_samples >= 1):
         raise CalibrationError('rate_threshold > 0, settle >= 0 and min_samples >= 1')
     try:
@@ -184,7 +194,7 @@ def read_static_poses(
         raise CalibrationError(f'cannot read the log {path}: {exc}') from None
     with reader:
         duration_s = reader.duration_ns * 1e-9
-        t, (readings, rates), (tt, tp, tq, toriented) = _read(reader, namespace)
+        t, (readings, rates), (tt, tp, tq, toriented) = _read(reader, namespace, progress)
     mask = static_mask(t, readings, rates, rate_threshold)
     settle_ns = round(settle * 1e9)
     windows, P, Rs, oriented, rho = [], [], [], [], []

@@ -16,7 +16,9 @@ a live plant provides the clock). The start-up line says which it does.
 Before the first message, replay waits up to ``--wait`` s for every publisher to be matched by a
 subscriber (and lists the ones that were not). At the end it waits (bounded) for reliable
 subscribers to acknowledge, then exits 0; with ``--loop`` it starts again until interrupted.
-Progress goes to stderr every few seconds on logs longer than 5 s of wall time.
+Progress goes to stderr (a bar on a terminal, a line every few seconds otherwise,
+``hexapod_kinematics.progress``) when the replay takes more than 5 s of wall time
+(``--progress auto``; ``on``, ``off``).
 
 Exit codes: 0 done (or interrupted), 2 unusable log or arguments (the message names the file and
 the problem), 3 the log was truncated (its writer was killed): everything readable was replayed.
@@ -37,12 +39,12 @@ from rclpy.node import Node
 from rclpy.utilities import remove_ros_args
 
 from hexapod_kinematics import msgdefs
+from hexapod_kinematics.progress import Progress
 from hexapod_sim.mcap_log import LogError, LogReader, LogTruncatedWarning
 from hexapod_sim.ros.recorder import message_class, replay_qos
 
 EXIT_BAD_LOG = 2
 EXIT_TRUNCATED = 3
-PROGRESS_PERIOD_S = 2.0
 PROGRESS_MIN_WALL_S = 5.0
 
 
@@ -152,11 +154,14 @@ class ReplayNode(Node):
         first_ns = self.start_ns if self.start_ns is not None else self.reader.start_time_ns
         last_ns = self.end_ns if self.end_ns is not None else self.reader.end_time_ns
         span_s = max(0.0, (last_ns - first_ns) / 1e9)
-        progress = self.opts.progress == 'on' or (
-            self.opts.progress == 'auto' and span_s / rate > PROGRESS_MIN_WALL_S
+        progress = Progress(
+            'replay',
+            span_s,
+            's of log',
+            enabled=self.opts.progress == 'on'
+            or (self.opts.progress == 'auto' and span_s / rate > PROGRESS_MIN_WALL_S),
         )
         wall0 = time.monotonic()
-        next_progress = wall0 + PROGRESS_PERIOD_S
         next_spin = wall0 + 0.1
         sent = 0
         for m in self.reader.messages(topics, start_ns=self.start_ns, end_ns=self.end_ns):
@@ -172,15 +177,8 @@ class ReplayNode(Node):
                 next_spin = now + 0.1
                 if not rclpy.ok(context=self.context):
                     break
-            if progress and now >= next_progress:
-                done = (m.log_time_ns - first_ns) / 1e9
-                pct = 100.0 * done / span_s if span_s > 0 else 100.0
-                print(
-                    f'replay: {done:8.2f} / {span_s:.2f} s of log ({pct:5.1f} %), {sent} messages',
-                    file=sys.stderr,
-                    flush=True,
-                )
-                next_progress = now + PROGRESS_PERIOD_S
+            progress.update(round((m.log_time_ns - first_ns) / 1e9, 2), f'{sent} messages')
+        progress.close(f'{sent} messages')
         self.published += sent
         return sent
 
