@@ -118,6 +118,7 @@ class FoxgloveNode(Node):
         self.clock_channel: int | None = None
         self.skipped: set[str] = set()
         self._next_time_broadcast = 0
+        self.forwarded = 0
         self._closed = False
         # Forwarding subscriptions live on a node no executor spins: ``poll`` takes from them.
         self.taker = rclpy.create_node(
@@ -220,18 +221,14 @@ class FoxgloveNode(Node):
                 self.server.broadcast_time(self.times.latest)
 
     def _send(self, sub, channel: foxglove.Channel, stamped: bool) -> None:
-        handle, msg_type, times = sub.handle, sub.msg_type, self.times
-        while True:
-            with handle:
-                taken = handle.take_message(msg_type, True)
-            if taken is None:
-                return
-            data = taken[0]
+        times = self.times
+        for data in topics.take_raw(sub):
             t = times.latest
             if stamped:
                 with contextlib.suppress(cdr.CdrError):  # then the newest stamp seen
                     t = times.stamped(cdr.read_stamp(data))
             channel.log(data, log_time=t)
+            self.forwarded += 1
 
     def _start(self, cid: int) -> None:
         found, stamped = self.offers[cid]
@@ -251,6 +248,10 @@ class FoxgloveNode(Node):
         if self._closed:
             return
         self._closed = True
+        self.get_logger().info(
+            f'live view closed: {self.forwarded} messages forwarded, '
+            f'{time.process_time():.2f} s of CPU in this process'
+        )
         try:
             for cid in list(self.forwarding):
                 self.taker.destroy_subscription(self.forwarding.pop(cid)[0])

@@ -10,7 +10,9 @@ the plant's recorder (``hexapod_sim.ros.recorder``) and the live view
 - :func:`offer`: what the publishers of one topic offer (type, message class, QoS, type hash);
   None while the topic has no publisher.
 - :func:`subscription_qos`: rosbag2's ``adapt_request_to_offers``.
-- :func:`subscribe_raw`: the raw subscription with that QoS.
+- :func:`subscribe_raw`: the raw subscription with that QoS; :func:`take_raw`: what waits on
+  one that no executor dispatches (a polled subscription: a take costs a few µs, an executor
+  callback tens).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import importlib
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 from rclpy.node import Node
@@ -167,3 +169,15 @@ def subscribe_raw(
     ``qos`` or the QoS adapted to its publishers (:func:`subscription_qos`)."""
     qos = qos or subscription_qos(found.qos_profiles, depth, best_effort=best_effort)
     return node.create_subscription(found.msg_class, found.topic, callback, qos, raw=True)
+
+
+def take_raw(sub) -> Iterator[bytes]:
+    """The CDR bytes of every message waiting on a raw subscription, oldest first (for a
+    subscription on a node no executor spins, polled by its owner)."""
+    handle, msg_type = sub.handle, sub.msg_type
+    while True:
+        with handle:
+            taken = handle.take_message(msg_type, True)
+        if taken is None:
+            return
+        yield taken[0]

@@ -320,13 +320,7 @@ class TopicRecorder:
             return 0
         now, write, n = self._now(), self.writer.write, 0
         for sub, cid, stamped in self._polled:
-            handle, msg_type = sub.handle, sub.msg_type
-            while True:
-                with handle:
-                    taken = handle.take_message(msg_type, True)
-                if taken is None:
-                    break
-                data = taken[0]
+            for data in graph.take_raw(sub):
                 write(cid, now, data, cdr_stamp_ns(data) if stamped else now)
                 n += 1
         return n
