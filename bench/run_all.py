@@ -28,6 +28,7 @@ BENCHES = (
     ('plant', 'bench_plant.py', True, 'plant step, dynamics calls, in-process real-time factor'),
     ('recorder', 'bench_recorder.py', True, 'MCAP recorder cost per message'),
     ('loop', 'bench_loop.py', True, 'the whole graph over DDS: latency, misses, rates'),
+    ('live', 'bench_live_view.py', True, "the live view's cost: off, on, with a client"),
 )
 
 

@@ -77,6 +77,7 @@ class Progress:
         self._next = self.start + delay
         self._drawn = False
         self._width = 0
+        self._last = ''
 
     def __enter__(self) -> Progress:
         return self
@@ -154,5 +155,9 @@ class Progress:
             self._width = len(text)
             self.stream.write('\r' + text + ' ' * pad + ('\n' if final else ''))
         else:
-            self.stream.write(self._text(now, bar=False) + '\n')
+            text = self._text(now, bar=False)
+            if final and text.split(' [')[0] == self._last.split(' [')[0]:
+                return  # the last line already said it
+            self._last = text
+            self.stream.write(text + '\n')
         self.stream.flush()
