@@ -3,6 +3,8 @@ Foxglove protocol (``foxglove_client``): what it serves is what the plant record
 client input stops it or the graph.
 
 The node serves on a free port (``foxglove.port=0``) and logs its URL, which the tests read.
+The graph runs a long lockstep program that the test stops (SIGINT) once its client has seen
+enough, so that no result depends on how fast a loaded host starts the live view's process.
 """
 
 from __future__ import annotations
@@ -39,10 +41,14 @@ def _stamp(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
-def _finish(graph, client: FoxgloveClient, timeout: float = 120.0) -> str:
-    """Keep reading until the graph ends by itself; its exit code must be 0."""
-    client.pump_until(lambda: graph.current.poll() is not None, timeout)
-    rc = graph.wait(30.0)
+def _count(client: FoxgloveClient, subscription: int) -> int:
+    return sum(1 for m in client.messages if m.subscription == subscription)
+
+
+def _stop(graph) -> str:
+    """The graph was still running, live view included; stop it as a user would (SIGINT)."""
+    assert graph.current.poll() is None, graph.processes.output(graph.current_name)[-4000:]
+    rc = graph.processes.stop(graph.current_name)
     out = graph.processes.output(graph.current_name)
     assert rc == 0, out[-4000:]
     assert 'extra foxglove exited' not in out, out[-4000:]
@@ -52,7 +58,7 @@ def _finish(graph, client: FoxgloveClient, timeout: float = 120.0) -> str:
 def test_a_live_client_receives_what_the_log_records(graph):
     log = graph.start(
         layout='composed',
-        duration=4.0,
+        duration=60.0,
         program='demo_program.yaml',
         extras=('foxglove',),
         sets=LIVE,
@@ -61,7 +67,10 @@ def test_a_live_client_receives_what_the_log_records(graph):
         channels = client.wait_for_channels((JS, POSE), 60.0)
         assert 'time' in client.server_info['capabilities']
         client.subscribe({1: channels[JS]['id'], 2: channels[POSE]['id']})
-        _finish(graph, client)
+        enough = client.pump_until(lambda: min(_count(client, 1), _count(client, 2)) >= 300, 90.0)
+        assert enough, (_count(client, 1), _count(client, 2), client.statuses)
+        client.pump_until(lambda: client.times, 10.0)
+        _stop(graph)
     received = {JS: {}, POSE: {}}
     for sub, topic in ((1, JS), (2, POSE)):
         decode = decoder(channels[topic])
@@ -89,14 +98,12 @@ def test_a_live_client_receives_what_the_log_records(graph):
             else:
                 assert msg.header.frame_id == ref.header.frame_id == 'hexapod_base'
                 assert msg.pose.position.z == ref.pose.position.z
-    # the platform moved while the client watched (the demo's first step)
-    z = [msg.pose.position.z for _, msg in received[POSE].values()]
-    assert max(z) - min(z) > 1e-3, (min(z), max(z))
-    assert client.times and max(client.times) <= 4_000_000_000, 'server time = sim time'
+    assert client.times, 'no server time'
+    assert 0 < max(client.times) <= max(received[JS]) + 1_000_000_000, 'server time = sim time'
 
 
 def test_garbage_from_clients_gets_a_status_and_the_graph_runs_on(graph):
-    log = graph.start(layout='processes', duration=3.0, extras=('foxglove',), sets=LIVE)
+    log = graph.start(layout='processes', duration=60.0, extras=('foxglove',), sets=LIVE)
     url = _url(graph)
     with pytest.raises(InvalidStatus):  # the protocol of older servers: HTTP 400
         FoxgloveClient(url, subprotocol='foxglove.websocket.v1')
@@ -128,10 +135,12 @@ def test_garbage_from_clients_gets_a_status_and_the_graph_runs_on(graph):
         assert re.search('invalid message', text, re.I), text
         assert re.search('unknown channel', text, re.I), text
         client.subscribe({3: channels[JS]['id']})  # a valid subscription still works
-        assert client.pump_until(lambda: len(client.messages) >= 50, 60.0), client.statuses
+        assert client.pump_until(lambda: len(client.messages) >= 200, 60.0), client.statuses
         assert {m.subscription for m in client.messages} == {3}
-        msg = decoder(channels[JS])(client.messages[-1].data)
-        assert list(msg.name) == [f'leg_{i}' for i in range(1, 7)]
-        _finish(graph, client)
-    metrics = compute_metrics(log)
-    assert metrics['ticks'] == 3000, metrics  # the loop ran to its end
+        decode = decoder(channels[JS])
+        first, last = (decode(client.messages[i].data) for i in (0, -1))
+        assert list(last.name) == [f'leg_{i}' for i in range(1, 7)]
+        assert _stamp(last) > _stamp(first), 'the loop went on ticking'
+        _stop(graph)
+    metrics = compute_metrics(log)  # the log of the run, finalised on SIGINT
+    assert metrics['ticks'] * 1_000_000 >= _stamp(last), metrics

@@ -117,17 +117,22 @@ def _node_ros_args(spec: NodeSpec, specs, params: list[Path], namespace: str) ->
 
 
 class Children:
-    """Node processes started by this launcher: SIGINT/SIGTERM forwarded while they run, every
-    one stopped (SIGINT, then SIGKILL after 10 s) and reaped by :meth:`stop`. (In the composed
-    layout rclpy takes over both signals for the graph in this process; its end stops the
-    children.)"""
+    """Node processes started by this launcher, every one stopped (SIGINT, then SIGKILL after
+    10 s) and reaped by :meth:`stop`. ``forward_signals``: SIGINT/SIGTERM to this process go to
+    them as well (the processes layout). The composed layout leaves both signals to rclpy and
+    Python's KeyboardInterrupt, which end the graph in this process cleanly; the extras then
+    stop with it."""
 
-    def __init__(self):
+    def __init__(self, forward_signals: bool = True):
         self.procs: dict[str, subprocess.Popen] = {}
         self.extras: set[str] = set()
         self.stopping = False
         self.reported: set[str] = set()
-        self._old = {s: signal.signal(s, self._forward) for s in (signal.SIGINT, signal.SIGTERM)}
+        self._old = {}
+        if forward_signals:
+            self._old = {
+                s: signal.signal(s, self._forward) for s in (signal.SIGINT, signal.SIGTERM)
+            }
 
     def _forward(self, signum, _frame):
         self.stopping = True
@@ -225,7 +230,7 @@ def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) 
     extras = [spec for spec in specs if spec.extra]
     if not extras:
         return run_graph(loop, argv, executor_kind)
-    children = Children()
+    children = Children(forward_signals=False)
     try:
         for spec in extras:
             children.start(spec, specs, params, namespace, executor_kind)
