@@ -30,6 +30,7 @@ BENCHES = (
     ('recorder', 'bench_recorder.py', True, 'MCAP recorder cost per message'),
     ('sources', 'bench_sources.py', True, 'source gates and stamp checks per loop message'),
     ('loop', 'bench_loop.py', True, 'the whole graph over DDS: latency, misses, rates'),
+    ('live', 'bench_live_view.py', True, "the live view's cost: off, on, with a client"),
 )
 
 
