@@ -1,53 +1,71 @@
-"""The whole node graph's loop over DDS: realtime loop latency and deadline misses per layout and
-executor, the lockstep rate, the highest realtime rate each layout sustains, and the lockstep
-real-time factor of the plant against a minimal gravity-compensation probe.
+"""The whole node graph's loop over DDS, run as users run it: realtime misses and latency per
+layout (every repeat listed, the worst counted), the highest rate each layout sustains and
+overload at twice it, the lockstep rate against a bare relay chain, CPU per tick of every node
+before and after issue 10's work, and what recording costs the plant's loop thread.
 
-    .venv/bin/python bench/bench_loop.py [--quick] [--seconds 30]
+    .venv/bin/python bench/bench_loop.py [--quick] [--repeats 5] [--seconds 30]
+        [--only realtime,search,overload,lockstep,cpu,recording,probe]
 
-Every run starts the graph exactly as a user does (``bringup``, a subprocess on a fresh private
-ROS domain with LOCALHOST discovery: trajectory -> guard -> ik -> controller <- dk_observer <-
-plant, the full DK and computed torque in the loop) and reads the plant's own loop statistics
-(``plant.summary_path``, written when its ``timing.duration`` ends; hexapod_sim/loop_stats.py).
+Every graph run is ``bringup --layout composed|processes|split --set '*:timing.mode=...'
+--set '*:timing.rate=R' --set plant:timing.duration=S --set
+trajectory:trajectory.program=demo_program.yaml``, recording on to a temp file unless a row says
+otherwise, in a subprocess on a fresh private ROS domain with LOCALHOST discovery
+(``hexapod_kinematics.ros.domain``). The numbers are the plant's own loop statistics, from its
+summary JSON (``plant:plant.summary_path``, written when ``timing.duration`` ends;
+``hexapod_sim.loop_stats``): latency = measurement k published -> the command answering it
+received; a tick is **missed** when that command had not arrived when tick k+1 was due (or the
+plant overslept the tick); ``fault`` and ``brake engagements`` are the plant's (an end stop, or
+commands that stopped).
 
-Rows:
+Rows (``--only`` takes these names):
 
-1. **realtime 1 kHz**, ``--seconds`` s on the wall clock, the demo program (a moving reference),
-   recording on (to a temp file, as users run it), for each layout (``processes``: one process
-   per node; ``composed``: every node in one process on one executor) and executor (``events``:
-   rclpy's EventsExecutor; ``single``: SingleThreadedExecutor). Latency = time from the plant
-   publishing tick k's measurement to the controller's command for tick k arriving (p50/p99, µs).
-   A tick is **missed** when that command has not arrived when tick k+1 is due (or the plant
-   overslept and skipped the tick). Targets: composed at 1 kHz p99 <= 0.6 ms and <= 0.5 % misses
-   outside stalls. A run that fails (the graph exits nonzero or the plant writes no summary, e.g.
-   when missed ticks let the platform leave its workspace and the simulation diverges) is
-   reported with the tail of its output and rerun once holding home, so the row has numbers.
-2. **realtime 500 Hz**, processes + events: target p99 <= 2 ms and <= 2 % outside stalls.
-3. **lockstep rate**: each layout (events, recording on, demo program) in lockstep, where the
-   plant publishes tick k+1 as soon as the answer to tick k arrives: ticks per second of wall
-   time, µs per tick, real-time factor (simulated s / wall s at 1 kHz ticks). p50/p99 are then
-   the per-tick round trip.
-4. **highest realtime rate** with <= 1 % misses outside stalls, per layout (events): starting
-   from the 1 kHz sample of row 1, up (1500, 2000 Hz) while it holds, else down (750, 500, 333,
-   250 Hz) until it does, with ``--seconds``/3 s runs (the 500 Hz processes sample is row 2's).
-5. **lockstep real-time factor, gravity-compensation probe**: the plant node (recording off)
-   and a probe that answers every ``legs/joint_states`` with the home pose's gravity holding
-   forces plus a leg-space PD around the home lengths (raw CDR, the measurement's stamp), in
-   two processes (``--probe``) and in one process on one EventsExecutor
-   (``--probe-with-plant``): the plant's own cost per tick plus one DDS round trip. A run in
-   which the plant braked is reported as failed (braked steps cost nothing). Target >= 10x.
-   The full graph in lockstep (composed, recording off) is the comparison row.
+- ``realtime``: composed 1 kHz (target: p99 <= 0.6 ms and <= 0.5 % misses outside stalls),
+  split 1 kHz (p99 <= 0.8 ms, <= 1 %), 500 Hz composed, processes and split (<= 0.2 %); each
+  ``--repeats`` runs of ``--seconds`` s (5 x 30 s; ``--quick``: 2 x 6 s), the repeats of all five
+  rows interleaved round-robin so that the machine's mood of the hour falls on every row alike.
+  Every repeat is listed; a row meets its target only if **every** repeat does, ran to its end,
+  and had no fault and no brake engagement (the worst repeat is the row's number).
+- ``search``: the highest rate of ``LADDER`` each layout sustains with <= 1 % misses outside
+  stalls, no fault and no brake: from 1 kHz up while it holds, else down until it does. A rate the
+  ``realtime`` rows measured counts by its worst repeat; other rates are one run of
+  ``--seconds``/3 s.
+- ``overload``: realtime at twice each layout's highest sustained rate (``--quick``: composed
+  only), 20 s: target p50 <= 2 periods, no fault, no brake engagement; misses, and the tracking
+  error (``hexapod_sim.report.compute_metrics`` on the run's MCAP: reference_safe against the
+  plant's truth, matched by stamp) next to the nominal one of the lockstep run, so a reader sees
+  whether it degrades or collapses.
+- ``lockstep``: composed lockstep, recording on, 10 s of sim time: ticks per second of wall time
+  and µs a tick (wall time from the plant's log lines: ``loop closed: running`` after the start
+  handshake to ``loop: {`` at the end; node start-up is not counted), against the bare relay
+  chain (``bench/relay_chain.py``: a plant and relays in one process, raw CDR, as many messages a
+  tick as the graph published per tick in its own recording); 3 runs of each, interleaved,
+  medians. Target: >= 2,500 ticks/s and <= 2.5x the chain's tick.
+- ``cpu``: the ``processes`` layout in lockstep for 5,000 ticks (recording on, demo program),
+  this tree and the baseline commit ``BASELINE`` (main before issue 10's work, extracted with
+  ``git archive`` into ``bench/.build/tree-<commit>``, run with its own ``src`` first on
+  PYTHONPATH and its own ``config/``, same venv): the CPU each node process used between the
+  plant's ``loop closed`` and ``loop: {`` log lines (the sum over its threads, DDS's included,
+  of /proc/<pid>/task/<tid>/schedstat), per tick; the processes are the bringup's descendants,
+  named from their command lines (one a node starts, e.g. the plant's log writer, is listed under
+  that node). One run of each tree.
+- ``recording``: composed lockstep, 10 s of sim time, recording on and off interleaved (3 each):
+  the CPU of the plant's loop thread (the process's main thread, which runs the plant's loop and
+  the executor: /proc/<pid>/task/<pid>/schedstat, ns) per tick over the same window, and the
+  whole process's. Target: on - off <= 20 µs a tick (median of the pairs' differences).
+- ``probe``: the plant node alone (RK4, recording off) against a gravity-compensation probe in
+  one process on one EventsExecutor, lockstep: the plant node's own cost per tick over DDS.
 
-Wall time of a lockstep loop is taken from the plant's own log lines (``loop closed: running``
-at the end of the start-up handshake, ``loop: {...}`` when the run ends; ROS log timestamps are
-wall-clock), so node start-up (3-5 s) is not counted.
-
-Caveats: each realtime row is **one run** on a shared, noisy 2-core VM; repeat a row before
-reading much into a difference of a few tenths of a percent. The VM itself loses 1-3 % of 1 ms
-ticks to stalls whatever runs, so misses are counted twice: in total, and **outside stalls**. A
-stall is a gap >= 5 ms in the plant's own loop during which its thread got less than half the
-gap of CPU (the VM or scheduler did not run it, so it could neither publish nor receive); a miss
-whose tick interval overlaps a stall is "in a stall". A gap where the plant thread was busy (our
-own long callback, e.g. in the composed layout) is not a stall and its misses count against us.
+Caveats: a shared, noisy 2-core VM; other engineers' runs share it. Each run reports ``other``,
+the cores busy outside the run (the host's busy time minus this process tree's) and the load
+average is printed at the start and the end: read the numbers with them. The VM loses ticks to
+stalls whatever runs, so misses are counted twice: in total and **outside stalls**. A stall is a
+gap >= 5 ms in the plant's loop during which its thread got less than half the gap of CPU (the
+VM or the scheduler did not run it); a miss whose tick overlaps a stall is "in a stall". A gap in
+which the plant thread was busy (our own long callback) is not a stall and counts against us. The
+CPU windows are read by polling the plant's log every few ms, so each end of a window is a few
+ms off (a few ticks of 5,000). Why not ``HEXAPOD_PROFILE``'s ``loop_thread_cpu_ns`` for the
+recording row: it counts from the profile's creation, before the start handshake and the first
+calls' JIT dispatch (seconds of CPU on this VM: 4.7 ms a tick over a 3 s run).
 """
 
 from __future__ import annotations
@@ -59,27 +77,67 @@ import json
 import os
 import re
 import resource
+import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+BUILD = HERE / '.build'
 PRESET = 'inria_left_hand'
 PROGRAM = 'demo_program.yaml'
 NAMESPACE = 'hexapod'
 LOG_FORMAT = '[{severity}] [{time}] [{name}]: {message}'
-LADDER = (250, 333, 500, 750, 1000, 1500, 2000)
-SEARCH_MAX_MISS = 0.01
+PACKAGES = ('hexapod_kinematics', 'hexapod_sim', 'hexapod_control')
+NODES = ('dk_observer', 'controller', 'ik', 'guard', 'trajectory', 'plant')
+BASELINE = '98ac02e'
+"""Main before issue 10's work (the loop as the issue measured it)."""
+LADDER = (250, 333, 500, 750, 1000, 1500, 2000, 3000, 4000, 5000)
+SUSTAINED_MAX_OUT = 0.01
+ROWS = ('realtime', 'search', 'overload', 'lockstep', 'cpu', 'recording', 'probe')
 _LOG_LINE = re.compile(r'^\[\w+\] \[(\d+\.\d+)\] \[[\w.]*plant\]: (.*)$')
+_CLK = os.sysconf('SC_CLK_TCK')
+
+
+@dataclasses.dataclass(frozen=True)
+class RealtimeTarget:
+    layout: str
+    rate: float
+    max_out: float  # misses outside stalls, fraction of ticks
+    max_p99_us: float | None = None
+
+    @property
+    def name(self) -> str:
+        return f'realtime {self.layout} {self.rate:g} Hz'
+
+    @property
+    def text(self) -> str:
+        p99 = f'p99 <= {self.max_p99_us:g} µs, ' if self.max_p99_us else ''
+        return f'{p99}<= {100 * self.max_out:g} % out, every repeat'
+
+
+REALTIME = (
+    RealtimeTarget('composed', 1000, 0.005, 600),
+    RealtimeTarget('split', 1000, 0.01, 800),
+    RealtimeTarget('composed', 500, 0.002),
+    RealtimeTarget('processes', 500, 0.002),
+    RealtimeTarget('split', 500, 0.002),
+)
+LOCKSTEP_MIN_TICKS_PER_S = 2500
+LOCKSTEP_MAX_CHAIN_RATIO = 2.5
+RECORDING_MAX_US = 20.0
 
 
 def _progress(msg: str) -> None:
     print(f'[bench_loop] {msg}', file=sys.stderr, flush=True)
 
 
-# --- running things ---------------------------------------------------------------------------
+# --- processes and their CPU --------------------------------------------------------------------
 
 
 class CpuMeter:
@@ -91,11 +149,10 @@ class CpuMeter:
 
     @staticmethod
     def _read() -> tuple[float, float, float, float]:
-        tick = os.sysconf('SC_CLK_TCK')
         try:
             with open('/proc/stat') as f:
                 v = [int(x) for x in f.readline().split()[1:9]]
-            busy, steal = (v[0] + v[1] + v[2] + v[5] + v[6]) / tick, v[7] / tick
+            busy, steal = (v[0] + v[1] + v[2] + v[5] + v[6]) / _CLK, v[7] / _CLK
         except (OSError, ValueError, IndexError):
             busy = steal = float('nan')
         own = 0.0
@@ -111,9 +168,186 @@ class CpuMeter:
         return max(0.0, (busy - own) / wall), steal / wall
 
 
+def _stat_fields(pid: int | str, task: str = '') -> list[str] | None:
+    """The fields of /proc/<pid>[/task/<tid>]/stat after the command name (field 3 on)."""
+    path = f'/proc/{pid}/task/{task}/stat' if task else f'/proc/{pid}/stat'
+    try:
+        with open(path) as f:
+            text = f.read()
+    except OSError:
+        return None
+    return text[text.rindex(')') + 2 :].split()
+
+
+def descendants(root: int) -> dict[int, int]:
+    """``root`` and every live process below it, each with its parent's pid (a walk of /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir('/proc'):
+        if entry.isdigit():
+            fields = _stat_fields(entry)
+            if fields is not None:
+                children.setdefault(int(fields[1]), []).append(int(entry))
+    out, todo = {root: 0}, [root]
+    while todo:
+        pid = todo.pop()
+        for child in children.get(pid, ()):
+            out[child] = pid
+            todo.append(child)
+    return out
+
+
+def process_name(argv: list[str]) -> str:
+    """What a graph process runs, from its command line: a node's name (its console script or
+    ``-m`` module), ``stack (a,b,...)`` for a composed group, ``bringup`` for the launcher,
+    else the ``-m`` module or the script's name."""
+    for arg in argv[:2]:
+        if Path(arg).name in NODES:
+            return Path(arg).name
+    if '-m' in argv[:-1]:
+        module = argv[argv.index('-m') + 1]
+        if module.endswith('.bringup'):
+            if '--nodes' in argv[:-1]:
+                return f'stack ({argv[argv.index("--nodes") + 1]})'
+            return 'bringup'
+        return module.rsplit('.', 1)[-1] if module.rsplit('.', 1)[-1] in NODES else module
+    if len(argv) > 1 and not argv[1].startswith('-'):
+        return Path(argv[1]).name  # python script.py
+    return Path(argv[0]).name if argv else '?'
+
+
+def _graph_process(name: str) -> bool:
+    return name in NODES or name == 'bringup' or name.startswith('stack (')
+
+
+def _cmdline(pid: int) -> list[str]:
+    try:
+        with open(f'/proc/{pid}/cmdline', 'rb') as f:
+            return [a.decode(errors='replace') for a in f.read().split(b'\0') if a]
+    except OSError:
+        return []
+
+
+def thread_cpu_ns(pid: int, tid: int) -> int | None:
+    """CPU time of one thread, ns: /proc/<pid>/task/<tid>/schedstat (exact), else its stat's
+    utime + stime (clock ticks)."""
+    try:
+        with open(f'/proc/{pid}/task/{tid}/schedstat') as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        fields = _stat_fields(pid, str(tid))
+        if fields is None:
+            return None
+        return (int(fields[11]) + int(fields[12])) * 1_000_000_000 // _CLK
+
+
+def process_cpu_ns(pid: int) -> int | None:
+    """CPU time of a whole process, ns: the sum over its live threads (DDS's included)."""
+    try:
+        tids = [int(t) for t in os.listdir(f'/proc/{pid}/task')]
+    except OSError:
+        return None
+    return sum(thread_cpu_ns(pid, tid) or 0 for tid in tids)
+
+
+@dataclasses.dataclass
+class CpuSnapshot:
+    """CPU of a process tree at one instant: per pid (name, process ns, main thread ns)."""
+
+    at: float
+    procs: dict[int, tuple[str, int, int]]
+
+    @classmethod
+    def take(cls, root: int, names: dict[int, str] | None = None) -> CpuSnapshot:
+        """The CPU of ``root``'s process tree; ``names``: the processes of an earlier snapshot
+        (the tree is walked only when not given). A process that is no graph node is named
+        after the nearest one above it (``plant: hexapod_sim.mcap_log.sink``)."""
+        if names is None:
+            tree = descendants(root)
+            names = {pid: process_name(_cmdline(pid)) for pid in tree}
+            for pid in tree:
+                up = tree[pid]
+                while up in tree and not _graph_process(names[up]):
+                    up = tree[up]
+                if not _graph_process(names[pid]) and up in tree:
+                    names[pid] = f'{names[up]}: {names[pid]}'
+        procs = {}
+        for pid, name in names.items():
+            total, main = process_cpu_ns(pid), thread_cpu_ns(pid, pid)
+            if total is not None and main is not None:
+                procs[pid] = (name, total, main)
+        return cls(time.monotonic(), procs)
+
+
+def cpu_window(start: CpuSnapshot, end: CpuSnapshot) -> dict[str, dict[str, int]]:
+    """CPU used between two snapshots, per process name: {'process_ns', 'main_thread_ns'}.
+    Raises RuntimeError when a process of ``start`` was gone at ``end``."""
+    out: dict[str, dict[str, int]] = {}
+    for pid, (name, total, main) in start.procs.items():
+        if pid not in end.procs:
+            raise RuntimeError(f'{name} (pid {pid}) ended before its CPU was read')
+        entry = out.setdefault(name, {'process_ns': 0, 'main_thread_ns': 0})
+        entry['process_ns'] += end.procs[pid][1] - total
+        entry['main_thread_ns'] += end.procs[pid][2] - main
+    return out
+
+
+# --- running a graph ------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Tree:
+    """A source tree to run the graph from: this checkout (``root`` None: the venv's editable
+    install), or a commit extracted by ``git archive`` (its src/ first on PYTHONPATH; its
+    config/ is found next to its src/, ``geometry.repository_config_dir``)."""
+
+    name: str
+    root: Path | None = None
+
+    def env(self, base: dict[str, str]) -> dict[str, str]:
+        if self.root is None:
+            return base
+        env = dict(base)
+        paths = [str(self.root / 'src' / p) for p in PACKAGES]
+        if env.get('PYTHONPATH'):
+            paths.append(env['PYTHONPATH'])
+        env['PYTHONPATH'] = os.pathsep.join(paths)
+        env.pop('HEXAPOD_CONFIG_DIR', None)
+        return env
+
+    @property
+    def cwd(self) -> Path:
+        return self.root or REPO
+
+
+CURRENT = Tree('this tree')
+
+
+def extract_tree(commit: str) -> Tree:
+    """``commit``'s src/ and config/ in ``bench/.build/tree-<commit>`` (kept: its numba caches
+    survive to the next bench). Raises RuntimeError with git's message when it cannot."""
+    root = BUILD / f'tree-{commit}'
+    if not (root / 'src').is_dir():
+        BUILD.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f'tree-{commit}-', dir=BUILD))
+        try:
+            archive = subprocess.run(
+                ['git', '-C', str(REPO), 'archive', commit, 'src', 'config'],
+                capture_output=True,
+                check=False,
+            )
+            if archive.returncode != 0:
+                raise RuntimeError(f'git archive {commit}: {archive.stderr.decode().strip()}')
+            subprocess.run(['tar', '-x', '-C', str(tmp)], input=archive.stdout, check=True)
+            shutil.rmtree(root, ignore_errors=True)
+            tmp.rename(root)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return Tree(f'{commit}', root)
+
+
 @dataclasses.dataclass
 class Outcome:
-    """One graph (or plant + probe) run: the plant's summary, or why there is none."""
+    """One run: the plant's summary, or why there is none."""
 
     label: str
     summary: dict | None = None
@@ -123,10 +357,30 @@ class Outcome:
     steal: float = float('nan')
     error: str | None = None
     tail: str = ''
+    cpu: dict[str, dict[str, int]] | None = None  # per process name, over the loop window
+    metrics: dict | None = None  # report.compute_metrics of the recording
+    messages_per_tick: int | None = None  # per-tick topics of the recording
 
     @property
     def ok(self) -> bool:
         return self.summary is not None and self.error is None
+
+    @property
+    def ticks_per_s(self) -> float | None:
+        if not self.ok or not self.loop_wall_s:
+            return None
+        return self.summary['ticks'] / self.loop_wall_s
+
+    def problems(self) -> list[str]:
+        """Why this run is no valid sample of the loop: failed, a fault, the brake."""
+        if not self.ok:
+            return [f'failed: {self.error}']
+        s, out = self.summary, []
+        if s.get('fault'):
+            out.append(f'fault: {s["fault"]}'[:100])
+        if s.get('brake_engagements'):
+            out.append(f'braked {s["brake_engagements"]}x')
+        return out
 
 
 def _env(domain: int) -> dict[str, str]:
@@ -152,10 +406,10 @@ def _reap(proc: subprocess.Popen, grace: float = 15.0) -> None:
         proc.wait()
 
 
-def _start(argv: list[str], env: dict, out: Path) -> subprocess.Popen:
+def _start(argv: list[str], env: dict, out: Path, cwd: Path | None = None) -> subprocess.Popen:
     with open(out, 'wb') as f:
         return subprocess.Popen(
-            argv, env=env, stdout=f, stderr=subprocess.STDOUT, start_new_session=True
+            argv, env=env, cwd=cwd, stdout=f, stderr=subprocess.STDOUT, start_new_session=True
         )
 
 
@@ -164,11 +418,12 @@ def _tail(path: Path, lines: int = 10) -> str:
         text = path.read_text(errors='replace')
     except OSError:
         return ''
-    return '\n'.join(text.strip().splitlines()[-lines:])
+    kept = [x for x in text.strip().splitlines() if 'leaked' not in x]  # nanobind's exit noise
+    return '\n'.join(kept[-lines:])
 
 
-def _loop_wall(output: str) -> float | None:
-    """Wall seconds between the plant's 'loop closed' and final 'loop: {' log lines."""
+def _loop_marks(output: str) -> tuple[float | None, float | None]:
+    """Wall-clock stamps of the plant's 'loop closed' and final 'loop: {' log lines."""
     start = end = None
     for line in output.splitlines():
         m = _LOG_LINE.match(line.strip())
@@ -178,9 +433,70 @@ def _loop_wall(output: str) -> float | None:
             start = float(m.group(1))
         elif m.group(2).startswith('loop: {'):
             end = float(m.group(1))
+    return start, end
+
+
+def _loop_wall(output: str) -> float | None:
+    """Wall seconds between the plant's 'loop closed' and final 'loop: {' log lines."""
+    start, end = _loop_marks(output)
     if start is None or end is None or end <= start:
         return None
     return end - start
+
+
+class _LogWatch:
+    """New complete lines of a growing output file."""
+
+    def __init__(self, path: Path):
+        self.path, self.pos, self.rest = path, 0, b''
+
+    def lines(self) -> list[str]:
+        try:
+            with open(self.path, 'rb') as f:
+                f.seek(self.pos)
+                data = f.read()
+        except OSError:
+            return []
+        self.pos += len(data)
+        *done, self.rest = (self.rest + data).split(b'\n')
+        return [x.decode(errors='replace') for x in done]
+
+
+def _supervise(
+    proc: subprocess.Popen, out: Path, timeout: float, cpu: bool
+) -> tuple[int | None, dict | None, str | None]:
+    """Wait for ``proc`` (None on timeout); with ``cpu``, snapshot its process tree when the
+    plant logs 'loop closed' and again at 'loop: {' (polled every few ms). Returns (exit code,
+    CPU per process name over that window or None, why the window is missing)."""
+    deadline = time.monotonic() + timeout
+    watch = _LogWatch(out)
+    first = last = None
+    why = None
+    while True:
+        code = proc.poll()
+        for line in watch.lines() if cpu else ():
+            m = _LOG_LINE.match(line.strip())
+            if not m:
+                continue
+            if m.group(2).startswith('loop closed:') and first is None:
+                first = CpuSnapshot.take(proc.pid)
+            elif m.group(2).startswith('loop: {') and first is not None and last is None:
+                last = CpuSnapshot.take(proc.pid, {p: v[0] for p, v in first.procs.items()})
+        if code is not None:
+            break
+        if time.monotonic() > deadline:
+            return None, None, 'timed out'
+        time.sleep(0.003 if cpu else 0.05)
+    window = None
+    if cpu:
+        if first is None or last is None:
+            why = 'the plant logged no loop start or end while the graph ran'
+        else:
+            try:
+                window = cpu_window(first, last)
+            except RuntimeError as exc:
+                why = str(exc)
+    return code, window, why
 
 
 def _finish(outcome: Outcome, code: int | None, out: Path, summary: Path) -> Outcome:
@@ -193,7 +509,7 @@ def _finish(outcome: Outcome, code: int | None, out: Path, summary: Path) -> Out
             outcome.error = f'unreadable summary: {exc}'
     if code != 0:
         outcome.error = f'exit {code}' if code is not None else 'timed out'
-        errors = [x for x in text.splitlines() if 'error' in x.lower()]
+        errors = [x for x in text.splitlines() if 'error' in x.lower() and 'leaked' not in x]
         if errors:
             outcome.error += ': ' + errors[-1].strip()[:110]
     elif outcome.summary is None and outcome.error is None:
@@ -203,75 +519,118 @@ def _finish(outcome: Outcome, code: int | None, out: Path, summary: Path) -> Out
     return outcome
 
 
-def _braked(outcome: Outcome) -> str:
-    """Why the plant braked during the run ('' if it did not)."""
-    s = outcome.summary or {}
-    if not s.get('brake_engagements'):
-        return ''
-    return s.get('fault') or 'commands stopped (the controller held or fell silent)'
+def messages_per_tick(mcap_path: Path, ticks: int) -> int | None:
+    """Messages the graph published per tick: the recording's topics with a message (about)
+    every tick, from the MCAP summary's message counts."""
+    from mcap.reader import make_reader
 
-
-def _wait(proc: subprocess.Popen, timeout: float) -> int | None:
     try:
-        return proc.wait(timeout=timeout)
-    except subprocess.TimeoutExpired:
+        with open(mcap_path, 'rb') as f:
+            summary = make_reader(f).get_summary()
+    except Exception:  # a log the reader rejects: no count (the caller says so)
         return None
+    if summary is None or summary.statistics is None or not ticks:
+        return None
+    counts = summary.statistics.channel_message_counts.values()
+    return round(sum(c for c in counts if c >= 0.5 * ticks) / ticks)
 
 
 def graph_run(
     layout: str,
-    executor: str,
     mode: str,
     rate: float,
     duration: float,
+    *,
     recording: bool = True,
-    program: bool = True,
+    tree: Tree = CURRENT,
+    cpu: bool = False,
+    metrics: bool = False,
+    count_messages: bool = False,
 ) -> Outcome:
-    """The whole graph through ``bringup`` on a private domain; the plant's summary."""
+    """The whole graph through ``bringup`` on a private domain, the demo program moving the
+    platform; the plant's summary, and on request the CPU per process over the loop, the
+    recording's tracking metrics and its messages per tick."""
     from hexapod_kinematics.ros.domain import private_domain
 
-    label = (
-        f'{mode} {rate:g} Hz {layout}/{executor}, {duration:g} s'
-        f'{"" if recording else ", no recording"}{"" if program else ", holding home"}'
+    label = f'{mode} {layout} {rate:g} Hz, {duration:g} s'
+    label += ('' if recording else ', no recording') + (
+        '' if tree is CURRENT else f', {tree.name}'
     )
     _progress(f'{label} ...')
     outcome = Outcome(label)
     with tempfile.TemporaryDirectory(prefix='bench-loop-') as tmp, private_domain() as domain:
         tmp = Path(tmp)
-        summary, out = tmp / 'summary.json', tmp / 'output.txt'
+        summary, out, log = tmp / 'summary.json', tmp / 'output.txt', tmp / 'run.mcap'
         argv = [sys.executable, '-m', 'hexapod_control.bringup', '--layout', layout]
-        argv += ['--executor', executor]
         sets = [
             f'*:timing.mode={mode}',
             f'*:timing.rate={rate:g}',
             f'plant:timing.duration={duration:g}',
+            f'trajectory:trajectory.program={PROGRAM}',
             f'plant:plant.summary_path={summary}',
+            f'plant:recording.path={log}' if recording else 'plant:recording.enabled=false',
         ]
-        sets.append(
-            f'plant:recording.path={tmp / "run.mcap"}'
-            if recording
-            else 'plant:recording.enabled=false'
-        )
-        if program:
-            sets.append(f'trajectory:trajectory.program={PROGRAM}')
         for s in sets:
             argv += ['--set', s]
-        timeout = 150 + (duration if mode == 'realtime' else 10 * duration)
+        timeout = 300 + (duration if mode == 'realtime' else 20 * duration)
         t0, meter = time.monotonic(), CpuMeter()
-        proc = _start(argv, _env(domain), out)
+        proc = _start(argv, tree.env(_env(domain)), out, tree.cwd)
         try:
-            code = _wait(proc, timeout)
+            code, window, why = _supervise(proc, out, timeout, cpu)
         finally:
             _reap(proc)
         outcome.wall_s = time.monotonic() - t0
         outcome.other_cpu, outcome.steal = meter.stop()
         _finish(outcome, code, out, summary)
+        if cpu and outcome.ok:
+            outcome.cpu = window
+            if window is None:
+                outcome.error, outcome.tail = f'no CPU window: {why}', _tail(out)
+        if outcome.ok and recording and log.exists():
+            if metrics:
+                from hexapod_sim.report import compute_metrics
+
+                try:
+                    outcome.metrics = compute_metrics(log, NAMESPACE)
+                except Exception as exc:  # an unreadable log is reported, never fatal
+                    outcome.metrics = {'error': f'{type(exc).__name__}: {exc}'[:120]}
+            if count_messages:
+                outcome.messages_per_tick = messages_per_tick(log, outcome.summary['ticks'])
     _progress(f'  {_brief(outcome)}')
     return outcome
 
 
-def _plant_params(summary: Path, duration: float, integrator: str) -> list[str]:
-    """The plant's ROS arguments for a probe run: lockstep 1 kHz, recording off."""
+def chain_run(messages: int, ticks: int) -> Outcome:
+    """``bench/relay_chain.py`` with ``messages`` messages a tick, in a fresh process (it takes
+    its own private domain)."""
+    label = f'relay chain, {messages} messages a tick, {ticks} ticks'
+    _progress(f'{label} ...')
+    outcome = Outcome(label)
+    argv = [sys.executable, str(HERE / 'relay_chain.py'), '--json']
+    argv += ['--relays', str(messages - 1), '--ticks', str(ticks)]
+    t0, meter = time.monotonic(), CpuMeter()
+    try:
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=300, check=False)
+        if done.returncode != 0:
+            outcome.error = f'exit {done.returncode}'
+            outcome.tail = '\n'.join((done.stdout + done.stderr).strip().splitlines()[-8:])
+        else:
+            result = json.loads(done.stdout.strip().splitlines()[-1])
+            outcome.summary = {'ticks': result['ticks'], **result}
+            outcome.loop_wall_s = result['ticks'] / result['ticks_per_s']
+    except (subprocess.TimeoutExpired, ValueError, IndexError, KeyError) as exc:
+        outcome.error = f'{type(exc).__name__}: {exc}'[:120]
+    outcome.wall_s = time.monotonic() - t0
+    outcome.other_cpu, outcome.steal = meter.stop()
+    _progress(f'  {_brief(outcome)}')
+    return outcome
+
+
+# --- the gravity-compensation probe -------------------------------------------------------------
+
+
+def _plant_params(summary: Path, duration: float) -> list[str]:
+    """The plant's ROS arguments for a probe run: lockstep 1 kHz, RK4, recording off."""
     from hexapod_control.graph import DEFAULT_PARAMS
     from hexapod_kinematics.geometry import find_config_file
 
@@ -283,58 +642,36 @@ def _plant_params(summary: Path, duration: float, integrator: str) -> list[str]:
         f'timing.duration:={float(duration)}',
         f'plant.summary_path:={summary}',
         'recording.enabled:=false',
-        f'plant.integrator:={integrator}',
+        'plant.integrator:=rk4',
     ):
         args += ['-p', p]
     return args
 
 
-def probe_run(duration: float, composed: bool = False, integrator: str = 'rk4') -> Outcome:
-    """The plant in lockstep (no recording) against the gravity-compensation probe: in two
-    processes, or (``composed``) both nodes in one process on one EventsExecutor."""
+def probe_run(duration: float) -> Outcome:
+    """The plant in lockstep against the gravity-compensation probe, both in one process."""
     from hexapod_kinematics.ros.domain import private_domain
 
-    where = 'one process' if composed else 'two processes'
-    label = f'lockstep 1000 Hz plant ({integrator}) + gravity probe, {where}, {duration:g} s'
+    label = f'lockstep plant (RK4) + gravity probe, one process, {duration:g} s'
     _progress(f'{label} ...')
     outcome = Outcome(label)
     with tempfile.TemporaryDirectory(prefix='bench-loop-') as tmp, private_domain() as domain:
         tmp = Path(tmp)
-        summary, out, probe_out = tmp / 'summary.json', tmp / 'plant.txt', tmp / 'probe.txt'
-        env = _env(domain)
-        me = [sys.executable, str(Path(__file__).resolve())]
-        if composed:
-            plant = [*me, '--probe-with-plant', *_plant_params(summary, duration, integrator)]
-            probe = None
-        else:
-            exe = Path(sys.prefix) / 'bin' / 'plant'
-            plant = (
-                [str(exe)] if exe.exists() else [sys.executable, '-m', 'hexapod_sim.nodes.plant']
-            )
-            plant += _plant_params(summary, duration, integrator)
-            probe = [*me, '--probe']
+        summary, out = tmp / 'summary.json', tmp / 'plant.txt'
+        argv = [sys.executable, str(Path(__file__).resolve()), '--probe-with-plant']
+        argv += _plant_params(summary, duration)
         t0, meter = time.monotonic(), CpuMeter()
-        procs = []
-        code = None
+        proc = _start(argv, _env(domain), out)
         try:
-            if probe:
-                procs.append(_start(probe, env, probe_out))
-            procs.append(_start(plant, env, out))
-            code = _wait(procs[-1], 150 + 10 * duration)
-            if probe and procs[0].poll() is not None and code is None:
-                outcome.error = f'probe exited with {procs[0].returncode}'
+            code, window, _ = _supervise(proc, out, 300 + 20 * duration, cpu=True)
         finally:
-            for proc in reversed(procs):
-                _reap(proc)
+            _reap(proc)
         outcome.wall_s = time.monotonic() - t0
         outcome.other_cpu, outcome.steal = meter.stop()
         _finish(outcome, code, out, summary)
-        if outcome.error is None and _braked(outcome):
-            # a braked plant steps for free: not a sample of the plant's cost
-            outcome.error = f'the plant braked: {_braked(outcome)}'[:160]
-            outcome.tail = _tail(out)
-        if outcome.error and probe:
-            outcome.tail += '\n--- probe:\n' + _tail(probe_out, 6)
+        outcome.cpu = window
+        if outcome.ok and outcome.problems():  # a braked plant steps for free: no sample
+            outcome.error, outcome.tail = '; '.join(outcome.problems()), _tail(out)
     _progress(f'  {_brief(outcome)}')
     return outcome
 
@@ -376,35 +713,27 @@ def _gravity_probe(context=None):
     return node
 
 
-def probe_main(executor: str = 'events', with_plant: list[str] | None = None) -> int:
-    """``--probe``: the gravity probe alone; ``--probe-with-plant <ros args>``: the plant node
-    and the probe in this process on one executor (the plant drives time)."""
+def probe_main(plant_args: list[str]) -> int:
+    """``--probe-with-plant <ros args>``: the plant node and the probe in this process on one
+    EventsExecutor (the plant drives time)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from hexapod_kinematics.ros.executor import make_executor, spin, tune_garbage_collector
+    from hexapod_kinematics.ros.executor import make_executor, tune_garbage_collector
+    from hexapod_sim.nodes.plant import PlantNode
 
-    rclpy.init(args=['bench_loop', *(with_plant or [])])
-    ex = make_executor(executor)
-    nodes = [_gravity_probe()]
-    if with_plant is not None:
-        from hexapod_sim.nodes.plant import PlantNode
-
-        nodes.append(PlantNode())
+    rclpy.init(args=['bench_loop', *plant_args])
+    ex = make_executor('events')
+    nodes = [_gravity_probe(), PlantNode()]
     for node in nodes:
         ex.add_node(node)
     tune_garbage_collector()
     try:
-        if with_plant is not None:
-            nodes[-1].run(ex)
-        else:
-            spin(ex)
+        nodes[-1].run(ex)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        for node in reversed(nodes):
-            if hasattr(node, 'close'):
-                node.close()
+        nodes[-1].close()
         ex.shutdown()
         for node in nodes:
             node.destroy_node()
@@ -415,238 +744,639 @@ def probe_main(executor: str = 'events', with_plant: list[str] | None = None) ->
 # --- rows -------------------------------------------------------------------------------------
 
 
+def _pct(x: float | None) -> str:
+    return '-' if x is None else f'{100 * x:.2f} %'
+
+
+def _length(m: float | None) -> str:
+    if m is None:
+        return '-'
+    return f'{1e6 * m:.3g} µm' if abs(m) < 1e-3 else f'{1e3 * m:.3g} mm'
+
+
 def _brief(o: Outcome) -> str:
-    load = f'; other load {o.other_cpu:.2f} cores, steal {o.steal:.2f}'
+    load = f'; other load {o.other_cpu:.2f} cores'
     if not o.ok:
         return f'FAILED ({o.error}) after {o.wall_s:.1f} s{load}'
     s = o.summary
+    if 'latency_p50_us' not in s:  # the relay chain
+        return f'{s["ticks_per_s"]:.0f} ticks/s, {s["us_per_tick"]:.1f} µs a tick{load}'
     text = (
-        f'done in {o.wall_s:.1f} s: p50 {s["latency_p50_us"]:.0f} µs, '
-        f'p99 {s["latency_p99_us"]:.0f} µs, misses {100 * s["miss_rate"]:.2f} % '
-        f'({100 * s["miss_rate_outside_stalls"]:.2f} % outside stalls), {s["stalls"]} stalls'
+        f'done in {o.wall_s:.1f} s: {s["ticks"]} ticks, p50 {s["latency_p50_us"]:.0f} µs, '
+        f'p99 {s["latency_p99_us"]:.0f} µs, misses {_pct(s["miss_rate"])} '
+        f'({_pct(s["miss_rate_outside_stalls"])} outside stalls)'
     )
-    if o.loop_wall_s:
-        text += f', {s["ticks"] / o.loop_wall_s:.0f} ticks/s'
+    if o.ticks_per_s:
+        text += f', {o.ticks_per_s:.0f} ticks/s'
+    for p in o.problems():
+        text += f'; {p}'
     return text + load
 
 
-def _row(section: str, name: str, o: Outcome, target: str = '', met=None, result='') -> dict:
-    row = {
-        'section': section,
-        'name': name,
+def run_record(o: Outcome) -> dict:
+    """One run as a plain dict (what ``rows()`` returns for each repeat)."""
+    rec = {
+        'label': o.label,
         'ok': o.ok,
-        'target': target,
-        'met': met if o.ok else (False if target else None),
-        'result': result,
         'error': o.error,
         'tail': o.tail,
         'wall_s': o.wall_s,
         'other_cpu': o.other_cpu,
         'steal': o.steal,
+        'ticks_per_s': o.ticks_per_s,
+        'problems': o.problems(),
     }
-    if o.ok:
-        s = o.summary
-        row.update(
-            p50_us=s['latency_p50_us'],
-            p99_us=s['latency_p99_us'],
-            max_us=s['latency_max_us'],
-            miss_rate=s['miss_rate'],
-            miss_rate_outside_stalls=s['miss_rate_outside_stalls'],
-            stalls=s['stalls'],
-            stall_time_s=s['stall_time_s'],
-            ticks=s['ticks'],
-            rate_hz=s['rate_hz'],
-        )
-    return row
+    s = o.summary or {}
+    for key, name in (
+        ('ticks', 'ticks'),
+        ('misses', 'misses'),
+        ('misses_outside_stalls', 'misses_outside_stalls'),
+        ('miss_rate', 'miss_rate'),
+        ('miss_rate_outside_stalls', 'out_rate'),
+        ('stalls', 'stalls'),
+        ('latency_p50_us', 'p50_us'),
+        ('latency_p99_us', 'p99_us'),
+        ('latency_max_us', 'max_us'),
+        ('rate_hz', 'rate_hz'),
+        ('fault', 'fault'),
+        ('brake_engagements', 'brake_engagements'),
+    ):
+        rec[name] = s.get(key)
+    if o.metrics is not None:
+        rec['metrics'] = o.metrics
+    if o.cpu is not None:
+        rec['cpu'] = o.cpu
+    return rec
 
 
-def _realtime_row(section: str, o: Outcome, layout: str, rate: float) -> dict:
-    target, met = '', None
-    if o.ok:
-        p99, out = o.summary['latency_p99_us'], o.summary['miss_rate_outside_stalls']
-    if layout == 'composed' and rate == 1000:
-        target = 'p99 <= 600 µs, <= 0.5 % out'
-        met = o.ok and p99 <= 600 and out <= 0.005
-    elif layout == 'processes' and rate == 500:
-        target = 'p99 <= 2000 µs, <= 2 % out'
-        met = o.ok and p99 <= 2000 and out <= 0.02
-    result = ''
-    if o.ok:
-        result = f'{o.summary["ticks"]} ticks, max {o.summary["latency_max_us"]:.0f} µs'
-        if _braked(o):
-            result += f'; plant braked: {_braked(o)}'[:90]
-    return _row(section, o.label, o, target, met, result)
+def realtime_verdict(target: RealtimeTarget, repeats: list[dict]) -> dict:
+    """The row of one realtime target from its repeats (``run_record`` dicts): the worst
+    repeat's numbers, met only if every repeat meets the target with no problem."""
+    reasons = []
+    for i, r in enumerate(repeats, 1):
+        why = list(r['problems'])
+        if r['ok']:
+            if target.max_p99_us is not None and r['p99_us'] > target.max_p99_us:
+                why.append(f'p99 {r["p99_us"]:.0f} > {target.max_p99_us:g} µs')
+            if r['out_rate'] > target.max_out:
+                why.append(f'{_pct(r["out_rate"])} out > {100 * target.max_out:g} %')
+        if why:
+            reasons.append(f'#{i}: ' + ', '.join(why))
+    good = [r for r in repeats if r['ok']]
+    worst = {k: max((r[k] for r in good), default=None) for k in ('p50_us', 'p99_us', 'out_rate')}
+    worst['miss_rate'] = max((r['miss_rate'] for r in good), default=None)
+    failed = len(repeats) - len(good)
+    measured = (
+        f'worst of {len(repeats)}: p99 {worst["p99_us"]:.0f} µs, {_pct(worst["out_rate"])} out'
+        if good
+        else 'no repeat ran'
+    )
+    if failed:
+        measured += f' ({failed} failed)'
+    return {
+        'section': 'realtime',
+        'name': target.name,
+        'layout': target.layout,
+        'rate_hz': target.rate,
+        'target': target.text,
+        'met': bool(repeats) and not reasons,
+        'reason': '; '.join(reasons),
+        'measured': measured,
+        'worst': worst,
+        'repeats': repeats,
+    }
 
 
-def _lockstep_result(o: Outcome) -> tuple[str, float | None]:
-    """'N Hz, µs/tick, RTF' and the RTF (simulated s per wall s)."""
-    if not o.ok:
-        return '', None
-    if not o.loop_wall_s:
-        return 'no loop wall time in the plant log', None
-    s = o.summary
-    hz = s['ticks'] / o.loop_wall_s
-    rtf = s['sim_time_s'] / o.loop_wall_s
-    text = f'{hz:.0f} ticks/s, {1e6 / hz:.0f} µs/tick, RTF {rtf:.2f}x'
-    if _braked(o):  # braked ticks cost nothing: the rate is not the loop's
-        return f'{text}; plant braked, not a valid rate: {_braked(o)}'[:120], None
-    return text, rtf
+def sustained(records: list[dict]) -> bool:
+    """Every run ran, no fault, no brake, <= 1 % misses outside stalls."""
+    return bool(records) and all(
+        r['ok'] and not r['problems'] and r['out_rate'] <= SUSTAINED_MAX_OUT for r in records
+    )
 
 
-def _search(
-    layout: str, known: dict[float, Outcome], seconds: float, max_new: int = len(LADDER)
-) -> dict:
-    """Highest ladder rate with misses outside stalls <= 1 %, walking from 1 kHz (a known sample)
-    up while it holds, else down until it does; at most ``max_new`` new runs."""
-    samples: dict[float, Outcome] = dict(known)
-    new: list[float] = []
+def search_row(layout: str, known: dict[float, list[dict]], seconds: float, max_new: int) -> dict:
+    """The highest ``LADDER`` rate ``layout`` sustains, from 1 kHz up while it holds, else down;
+    ``known``: rates the realtime rows measured (their repeats); at most ``max_new`` new runs."""
+    samples = {rate: (recs, 'realtime rows') for rate, recs in known.items()}
+    new = 0
 
-    def good(rate: float) -> bool:
+    def holds(rate: float) -> bool | None:
+        nonlocal new
         if rate not in samples:
-            if len(new) >= max_new:
-                return False
-            new.append(rate)
-            samples[rate] = graph_run(layout, 'events', 'realtime', rate, seconds)
-        o = samples[rate]
-        return o.ok and o.summary['miss_rate_outside_stalls'] <= SEARCH_MAX_MISS
+            if new >= max_new:
+                return None
+            new += 1
+            o = graph_run(layout, 'realtime', rate, seconds)
+            samples[rate] = ([run_record(o)], f'one {seconds:g} s run')
+        return sustained(samples[rate][0])
 
     i = LADDER.index(1000)
-    best = None
-    if good(LADDER[i]):
+    best, capped = None, False
+    if holds(LADDER[i]):
         best = LADDER[i]
         for rate in LADDER[i + 1 :]:
-            if not good(rate):
+            h = holds(rate)
+            capped = h is None
+            if not h:
                 break
             best = rate
     else:
         for rate in reversed(LADDER[:i]):
-            if good(rate):
+            h = holds(rate)
+            if h:
                 best = rate
                 break
-    tried = ', '.join(
-        f'{r:g}{"" if r in new else "*"}: '
-        + (f'{100 * o.summary["miss_rate_outside_stalls"]:.2f}' if o.ok else 'failed')
-        for r, o in sorted(samples.items(), reverse=True)
-    )
-    tried = f'out % at Hz {tried} (* = the --seconds row above)'
-    name = f'highest realtime rate {layout}/events'
+            if h is None:
+                capped = True
+                break
+    tried = []
+    for rate, (recs, source) in sorted(samples.items()):
+        outs = [_pct(r['out_rate']) if r['ok'] else 'failed' for r in recs]
+        flags = list(
+            dict.fromkeys(p for r in recs for p in r['problems'] if not p.startswith('failed'))
+        )
+        tried.append(
+            {
+                'rate_hz': rate,
+                'source': source,
+                'out': outs,
+                'problems': flags,
+                'sustained': sustained(recs),
+            }
+        )
     if best is None:
-        o = samples[min(samples)]
-        return _row('4', name, o, '<= 1 % out', False, f'no rate tried met it; {tried}')
-    top = ' (top of the ladder)' if best == LADDER[-1] else ''
-    return _row('4', name, samples[best], '<= 1 % out', True, f'{best:g} Hz{top}; {tried}')
+        measured = 'none of the rates tried'
+    else:
+        measured = f'{best:g} Hz' + (' (top of the ladder)' if best == LADDER[-1] else '')
+    if capped:
+        measured += ' (search cut short: --quick)'
+    return {
+        'section': 'search',
+        'name': f'highest sustained rate {layout}',
+        'layout': layout,
+        'rate_hz': best,
+        'target': '<= 1 % out, no fault',
+        'met': None,
+        'reason': '',
+        'measured': measured,
+        'tried': tried,
+    }
 
 
-def rows(quick: bool = False, seconds: float | None = None) -> list[dict]:
-    """One dict per table row (see the module docstring); failed runs give rows with ``error``."""
-    if seconds is None:
-        seconds = 4.0 if quick else 30.0
-    short = max(3.0, seconds / 3)
+def overload_row(layout: str, sustained_hz: float, seconds: float, nominal: dict | None) -> dict:
+    """Realtime at twice the highest sustained rate: p50 <= 2 periods, no fault, no brake."""
+    rate = 2 * sustained_hz
+    rec = run_record(graph_run(layout, 'realtime', rate, seconds, metrics=True))
+    period_us = 1e6 / rate
+    why = list(rec['problems'])
+    if rec['ok'] and rec['p50_us'] > 2 * period_us:
+        why.append(f'p50 {rec["p50_us"]:.0f} µs > 2 periods ({2 * period_us:.0f} µs)')
+    m = rec.get('metrics') or {}
+    err = m.get('position_error_max_m')
+    measured = 'failed'
+    if rec['ok']:
+        measured = (
+            f'p50 {rec["p50_us"] / period_us:.2f} periods, {_pct(rec["miss_rate"])} missed, '
+            f'tracking max {_length(err)}'
+        )
+    return {
+        'section': 'overload',
+        'name': f'overload {layout} {rate:g} Hz (2x {sustained_hz:g})',
+        'layout': layout,
+        'rate_hz': rate,
+        'period_us': period_us,
+        'target': 'p50 <= 2 periods, no fault, no brake',
+        'met': not why,
+        'reason': '; '.join(why),
+        'measured': measured,
+        'run': rec,
+        'position_error_max_m': err,
+        'nominal_position_error_max_m': (nominal or {}).get('position_error_max_m'),
+    }
+
+
+def lockstep_row(runs: int, sim_s: float, chain_ticks: int) -> tuple[dict, dict | None]:
+    """Composed lockstep with recording against the relay chain, interleaved; and the first
+    graph run's tracking metrics (the nominal tracking error)."""
+    graphs, chains = [], []
+    messages, nominal = None, None
+    for i in range(runs):
+        o = graph_run('composed', 'lockstep', 1000, sim_s, metrics=i == 0, count_messages=i == 0)
+        graphs.append(run_record(o))
+        if i == 0:
+            messages, nominal = o.messages_per_tick, o.metrics
+        chains.append(run_record(chain_run(messages or 10, chain_ticks)))
+    why = []
+    rates = [r['ticks_per_s'] for r in graphs if r['ok'] and r['ticks_per_s']]
+    chain_rates = [r['ticks_per_s'] for r in chains if r['ok'] and r['ticks_per_s']]
+    for i, r in enumerate(graphs, 1):
+        why += [f'graph #{i}: {p}' for p in r['problems']]
+        if r['ok'] and r['misses']:
+            why.append(f'graph #{i}: {r["misses"]} lockstep timeouts')
+    why += [
+        f'chain #{i}: {p}' for i, r in enumerate(chains, 1) if not r['ok'] for p in r['problems']
+    ]
+    if messages is None:
+        why.append('messages a tick not read from the recording: the chain ran with 10')
+    row = {
+        'section': 'lockstep',
+        'name': 'lockstep composed, recording, vs relay chain',
+        'target': f'>= {LOCKSTEP_MIN_TICKS_PER_S} ticks/s, <= {LOCKSTEP_MAX_CHAIN_RATIO}x chain',
+        'messages_per_tick': messages or 10,
+        'graph_runs': graphs,
+        'chain_runs': chains,
+        'ticks_per_s': None,
+        'us_per_tick': None,
+        'chain_us_per_tick': None,
+        'ratio': None,
+        'met': False,
+        'measured': 'failed',
+    }
+    if rates and chain_rates:
+        hz, chain_hz = statistics.median(rates), statistics.median(chain_rates)
+        ratio = chain_hz / hz
+        row.update(
+            ticks_per_s=hz, us_per_tick=1e6 / hz, chain_us_per_tick=1e6 / chain_hz, ratio=ratio
+        )
+        row['measured'] = (
+            f'{hz:.0f} ticks/s ({1e6 / hz:.0f} µs), chain {1e6 / chain_hz:.0f} µs: {ratio:.2f}x'
+        )
+        if hz < LOCKSTEP_MIN_TICKS_PER_S:
+            why.append(f'{hz:.0f} < {LOCKSTEP_MIN_TICKS_PER_S} ticks/s')
+        if ratio > LOCKSTEP_MAX_CHAIN_RATIO:
+            floor = LOCKSTEP_MAX_CHAIN_RATIO * 1e6 / chain_hz
+            why.append(
+                f'{ratio:.2f}x > {LOCKSTEP_MAX_CHAIN_RATIO}x the chain '
+                f'(the budget is {floor:.0f} µs a tick, {1e6 / hz - floor:.0f} µs over)'
+            )
+    else:
+        why.append('no valid graph or chain run')
+    row['met'] = not why
+    row['reason'] = '; '.join(why)
+    return row, nominal
+
+
+def _per_tick_us(o: Outcome, key: str) -> dict[str, float]:
+    return {name: v[key] / o.summary['ticks'] / 1e3 for name, v in (o.cpu or {}).items()}
+
+
+def cpu_row(ticks: int) -> dict:
+    """Per-node CPU per tick, processes layout in lockstep: the baseline tree, then this one."""
+    row = {
+        'section': 'cpu',
+        'name': f'CPU per tick per node, processes lockstep ({BASELINE} -> this tree)',
+        'baseline': BASELINE,
+        'target': '',
+        'met': None,
+        'reason': '',
+        'nodes': [],
+    }
+    try:
+        old = extract_tree(BASELINE)
+    except (RuntimeError, OSError, subprocess.CalledProcessError) as exc:
+        before = Outcome(f'baseline {BASELINE}', error=f'cannot extract it: {exc}')
+    else:
+        before = graph_run('processes', 'lockstep', 1000, ticks / 1000, tree=old, cpu=True)
+    after = graph_run('processes', 'lockstep', 1000, ticks / 1000, cpu=True)
+    row['before'], row['after'] = run_record(before), run_record(after)
+    b = _per_tick_us(before, 'process_ns') if before.ok else {}
+    a = _per_tick_us(after, 'process_ns') if after.ok else {}
+    order = [n for n in (*NODES, 'bringup') if n in a or n in b]
+    order += sorted((set(a) | set(b)) - set(order))
+    for name in order:
+        row['nodes'].append(
+            {
+                'node': name,
+                'before_us': b.get(name),
+                'after_us': a.get(name),
+                'ratio': a[name] / b[name] if b.get(name) and name in a else None,
+            }
+        )
+    if a and b:
+        tb, ta = sum(b.values()), sum(a.values())
+        row['nodes'].append({'node': 'total', 'before_us': tb, 'after_us': ta, 'ratio': ta / tb})
+        row['measured'] = f'total {tb:.0f} -> {ta:.0f} µs a tick ({ta / tb:.2f}x)'
+    else:
+        failed = [o for o in (before, after) if not o.ok]
+        row['measured'] = 'failed'
+        row['reason'] = '; '.join(f'{o.label}: {o.error}' for o in failed)
+    return row
+
+
+def recording_row(pairs: int, sim_s: float) -> dict:
+    """The plant loop thread's CPU per tick, composed lockstep, recording on and off
+    interleaved; the median of the pairs' differences."""
+    runs = []
+    for _ in range(pairs):
+        for on in (True, False):
+            o = graph_run('composed', 'lockstep', 1000, sim_s, recording=on, cpu=True)
+            rec = run_record(o)
+            rec['recording'] = on
+            if o.ok and 'bringup' in o.cpu:  # composed: the graph runs in bringup's process
+                ticks = o.summary['ticks']
+                rec['loop_thread_us'] = o.cpu['bringup']['main_thread_ns'] / ticks / 1e3
+                # with any process the plant starts (e.g. a log writer)
+                rec['process_us'] = sum(v['process_ns'] for v in o.cpu.values()) / ticks / 1e3
+            elif o.ok:
+                rec['ok'], rec['error'] = False, f'no bringup process among {sorted(o.cpu)}'
+            runs.append(rec)
+    diffs, why = [], []
+    for i in range(0, len(runs), 2):
+        on, off = runs[i], runs[i + 1]
+        if on['ok'] and off['ok']:
+            diffs.append(
+                {
+                    'loop_thread_us': on['loop_thread_us'] - off['loop_thread_us'],
+                    'process_us': on['process_us'] - off['process_us'],
+                }
+            )
+        else:
+            why += [f'{r["label"]}: {r["error"]}' for r in (on, off) if not r['ok']]
+    row = {
+        'section': 'recording',
+        'name': 'recording on vs off, plant loop thread, composed lockstep',
+        'target': f'on - off <= {RECORDING_MAX_US:g} µs a tick (loop thread)',
+        'runs': runs,
+        'pairs': diffs,
+        'diff_us': None,
+        'measured': 'failed',
+    }
+    if diffs:
+        d = statistics.median(x['loop_thread_us'] for x in diffs)
+        dp = statistics.median(x['process_us'] for x in diffs)
+        on = statistics.median(r['loop_thread_us'] for r in runs if r['ok'] and r['recording'])
+        off = statistics.median(
+            r['loop_thread_us'] for r in runs if r['ok'] and not r['recording']
+        )
+        row.update(diff_us=d, process_diff_us=dp, on_us=on, off_us=off)
+        row['measured'] = (
+            f'loop thread {on:.0f} on, {off:.0f} off: +{d:.1f} µs a tick (whole process +{dp:.1f})'
+        )
+        if d > RECORDING_MAX_US:
+            why.append(f'+{d:.1f} > {RECORDING_MAX_US:g} µs a tick')
+    else:
+        why.append('no pair of valid runs')
+    row['met'] = not why
+    row['reason'] = '; '.join(why)
+    return row
+
+
+def probe_row(sim_s: float) -> dict:
+    o = probe_run(sim_s)
+    rec = run_record(o)
+    measured = 'failed'
+    if o.ok and o.ticks_per_s:
+        measured = f'{o.ticks_per_s:.0f} ticks/s, {1e6 / o.ticks_per_s:.0f} µs a tick'
+        if o.cpu:
+            measured += f', process CPU {sum(_per_tick_us(o, "process_ns").values()):.0f} µs'
+    return {
+        'section': 'probe',
+        'name': 'plant (RK4) + gravity probe, one process, lockstep',
+        'target': '',
+        'met': None,
+        'reason': '' if o.ok else str(o.error),
+        'measured': measured,
+        'run': rec,
+    }
+
+
+def rows(
+    quick: bool = False,
+    seconds: float | None = None,
+    repeats: int | None = None,
+    only: set[str] | None = None,
+) -> list[dict]:
+    """One dict per row (module docstring); ``only``: a subset of ``ROWS`` (overload implies
+    search)."""
+    seconds = seconds or (6.0 if quick else 30.0)
+    repeats = repeats or (2 if quick else 5)
+    want = set(ROWS) if not only else set(only)
+    if 'overload' in want:
+        want.add('search')
     lock_s = 3.0 if quick else 10.0
     out: list[dict] = []
-    rt: dict[tuple[str, str, float], Outcome] = {}
+    measured: dict[str, dict[float, list[dict]]] = {}
+    if 'realtime' in want:
+        results: dict[RealtimeTarget, list[dict]] = {t: [] for t in REALTIME}
+        for i in range(repeats):  # round-robin: each repeat of every row, then the next
+            _progress(f'realtime repeat {i + 1} of {repeats}')
+            for t in REALTIME:
+                results[t].append(run_record(graph_run(t.layout, 'realtime', t.rate, seconds)))
+        for t in REALTIME:
+            out.append(realtime_verdict(t, results[t]))
+            measured.setdefault(t.layout, {})[t.rate] = results[t]
+    nominal = None
+    if 'lockstep' in want:
+        row, nominal = lockstep_row(2 if quick else 3, lock_s, 2000 if quick else 10000)
+        out.append(row)
+    if 'search' in want:
+        highest = {}
+        for layout in ('composed', 'split', 'processes'):
+            row = search_row(
+                layout, measured.get(layout, {}), max(3.0, seconds / 3), 1 if quick else 99
+            )
+            out.append(row)
+            highest[layout] = row['rate_hz']
+        if 'overload' in want:
+            overload_s = min(seconds, 20.0)
+            for layout in ('composed',) if quick else ('composed', 'split', 'processes'):
+                if highest[layout] is not None:
+                    out.append(overload_row(layout, highest[layout], overload_s, nominal))
+                else:
+                    out.append(
+                        {
+                            'section': 'overload',
+                            'name': f'overload {layout}',
+                            'target': 'p50 <= 2 periods, no fault, no brake',
+                            'met': False,
+                            'reason': 'not run: no rate tried was sustained',
+                            'measured': 'not run',
+                            'run': None,
+                        }
+                    )
+    if 'cpu' in want:
+        out.append(cpu_row(1000 if quick else 5000))
+    if 'recording' in want:
+        out.append(recording_row(2 if quick else 3, lock_s))
+    if 'probe' in want:
+        out.append(probe_row(lock_s))
+    return sorted(out, key=lambda r: ROWS.index(r['section']))  # stable: rows in ROWS order
 
-    def realtime(section: str, layout: str, executor: str, rate: float) -> None:
-        o = graph_run(layout, executor, 'realtime', rate, seconds)
-        rt[layout, executor, rate] = o
-        out.append(_realtime_row(section, o, layout, rate))
-        if not o.ok:  # e.g. the platform driven out of its workspace: the loop without motion
-            retry = graph_run(layout, executor, 'realtime', rate, seconds, program=False)
-            retry.label += ' (retry)'
-            out.append(_realtime_row(section, retry, layout, rate))
 
-    for layout in ('processes', 'composed'):
-        for executor in ('events', 'single'):
-            realtime('1', layout, executor, 1000)
-    realtime('2', 'processes', 'events', 500)
-
-    for layout in ('processes', 'composed'):
-        o = graph_run(layout, 'events', 'lockstep', 1000, lock_s)
-        result, _ = _lockstep_result(o)
-        out.append(_row('3', o.label, o, result=result))
-
-    for layout in ('processes', 'composed'):
-        known = {r: o for (lay, ex, r), o in rt.items() if lay == layout and ex == 'events'}
-        out.append(_search(layout, known, short, max_new=1 if quick else len(LADDER)))
-
-    for composed, integrator in ((False, 'rk4'), (True, 'rk4'), (True, 'semi_implicit_euler')):
-        o = probe_run(5.0 if quick else 20.0, composed=composed, integrator=integrator)
-        result, rtf = _lockstep_result(o)
-        out.append(_row('5', o.label, o, 'RTF >= 10x', rtf is not None and rtf >= 10, result))
-    o = graph_run('composed', 'events', 'lockstep', 1000, lock_s, recording=False)
-    result, _ = _lockstep_result(o)
-    out.append(_row('5', o.label + ' (comparison)', o, result=result))
-    return out
+# --- the tables -------------------------------------------------------------------------------
 
 
-# --- the table --------------------------------------------------------------------------------
-
-SECTIONS = {
-    '1': 'realtime 1 kHz, demo program, recording on (one run each)',
-    '2': 'realtime 500 Hz, processes + events',
-    '3': 'lockstep rate, demo program, recording on (p50/p99: per-tick round trip)',
-    '4': 'highest realtime rate with <= 1 % misses outside stalls (one sample per rate)',
-    '5': 'lockstep real-time factor: plant + gravity-compensation probe vs the full graph',
-}
-
-
-def _num(row: dict, key: str, fmt: str, scale: float = 1.0) -> str:
-    v = row.get(key)
+def _f(v, fmt: str, scale: float = 1.0) -> str:
     if v is None:
         return '-'
     return format(v if scale == 1.0 else v * scale, fmt)
 
 
-def format_rows(table: list[dict]) -> str:
-    w = max(len(r['name']) for r in table)
-    head = (
-        f'{"run":<{w}}  {"p50 µs":>7} {"p99 µs":>7} {"miss %":>7} {"out %":>6} {"stalls":>6} '
-        f'{"other":>5}  {"target":<28} {"met":<7} result'
+def _run_line(r: dict, name: str) -> str:
+    verdict = '; '.join(r['problems']) or ''
+    return (
+        f'  {name:<10} {_f(r["ticks"], "d"):>6} {_f(r["misses"], "d"):>6} '
+        f'{_f(r["miss_rate"], ".2f", 100):>6} {_f(r["out_rate"], ".2f", 100):>6} '
+        f'{_f(r["stalls"], "d"):>6} {_f(r["p50_us"], ".0f"):>6} {_f(r["p99_us"], ".0f"):>6} '
+        f'{_f(r["max_us"], ".0f"):>7} {_f(r["brake_engagements"], "d"):>5} '
+        f'{_f(r["other_cpu"], ".2f"):>5}  {verdict}'
     )
-    lines = [
-        'whole-graph loop (out % = misses outside VM stalls; latency = measurement published '
-        f'-> its command received; other = CPU cores busy outside the run, of {os.cpu_count()})',
-        head,
-    ]
-    section = None
-    failures = []
+
+
+RUN_HEAD = (
+    f'  {"run":<10} {"ticks":>6} {"misses":>6} {"miss%":>6} {"out%":>6} {"stalls":>6} '
+    f'{"p50µs":>6} {"p99µs":>6} {"maxµs":>7} {"brake":>5} {"other":>5}  fault / problems'
+)
+
+
+def _verdict(r: dict) -> str:
+    if r['met'] is None:
+        return '-'
+    return 'MET' if r['met'] else 'NOT MET'
+
+
+def format_sections(table: list[dict]) -> str:
+    """The detail of every row: each repeat and run, the CPU table."""
+    lines = []
+    failed_tails = []
     for r in table:
-        if r['section'] != section:
-            section = r['section']
-            lines.append(f'-- {section}. {SECTIONS[section]}')
-        met = '-' if r['met'] is None else ('met' if r['met'] else 'NOT met')
-        result = r['result'] if r['ok'] else f'FAILED: {r["error"]} (output below)'
-        lines.append(
-            f'{r["name"]:<{w}}  {_num(r, "p50_us", ".0f"):>7} {_num(r, "p99_us", ".0f"):>7} '
-            f'{_num(r, "miss_rate", ".2f", 100):>7} '
-            f'{_num(r, "miss_rate_outside_stalls", ".2f", 100):>6} {_num(r, "stalls", "d"):>6} '
-            f'{_num(r, "other_cpu", ".2f"):>5}  {r["target"] or "-":<28} {met:<7} {result}'
-        )
-        if not r['ok']:
-            failures.append(r)
-    for r in failures:
-        lines += ['', f'output of the failed run "{r["name"]}" (tail):', r['tail']]
+        lines.append(f'\n-- {r["name"]}' + (f'  [target: {r["target"]}]' if r['target'] else ''))
+        sec = r['section']
+        if sec == 'realtime':
+            lines.append(RUN_HEAD)
+            lines += [_run_line(x, f'#{i}') for i, x in enumerate(r['repeats'], 1)]
+            failed_tails += [x for x in r['repeats'] if not x['ok']]
+        elif sec == 'search':
+            for s in r['tried']:
+                flags = f'; {", ".join(s["problems"])}' if s['problems'] else ''
+                ok = 'sustained' if s['sustained'] else 'not sustained'
+                lines.append(
+                    f'  {s["rate_hz"]:>6g} Hz: out {", ".join(s["out"])} ({s["source"]}): '
+                    f'{ok}{flags}'
+                )
+        elif sec == 'overload' and r['run'] is None:
+            lines.append(f'  {r["reason"]}')
+        elif sec == 'overload':
+            run = r['run']
+            lines.append(RUN_HEAD)
+            lines.append(_run_line(run, 'overload'))
+            m = run.get('metrics') or {}
+            nominal = r['nominal_position_error_max_m']
+            lines.append(
+                f'  period {r["period_us"]:.0f} µs; position error max '
+                f'{_length(r["position_error_max_m"])} (nominal, lockstep 1 kHz: '
+                f'{_length(nominal)}), orientation max '
+                f'{_f(m.get("orientation_error_max_rad"), ".2e")} rad, applied leg force max '
+                f'{_f(m.get("leg_force_applied_max_n"), ".0f")} N'
+                + (f'; metrics: {m["error"]}' if 'error' in m else '')
+            )
+            if not run['ok']:
+                failed_tails.append(run)
+        elif sec == 'lockstep':
+            lines.append(f'  messages a tick (from the recording): {r["messages_per_tick"]}')
+            for g, c in zip(r['graph_runs'], r['chain_runs'], strict=True):
+                lines.append(
+                    f'  graph {_f(g["ticks_per_s"], ".0f"):>5} ticks/s '
+                    f'({_f(g["ticks_per_s"] and 1e6 / g["ticks_per_s"], ".0f")} µs, misses '
+                    f'{_f(g["misses"], "d")}, other {_f(g["other_cpu"], ".2f")})   chain '
+                    f'{_f(c["ticks_per_s"], ".0f"):>5} ticks/s '
+                    f'({_f(c["ticks_per_s"] and 1e6 / c["ticks_per_s"], ".0f")} µs, other '
+                    f'{_f(c["other_cpu"], ".2f")})'
+                    + ''.join(f'; {p}' for p in g['problems'] + c['problems'])
+                )
+            if r['ratio'] is not None:
+                lines.append(
+                    f'  medians: graph {r["ticks_per_s"]:.0f} ticks/s = {r["us_per_tick"]:.0f} µs '
+                    f'a tick; chain {r["chain_us_per_tick"]:.0f} µs; ratio {r["ratio"]:.2f}x'
+                )
+            failed_tails += [x for x in r['graph_runs'] + r['chain_runs'] if not x['ok']]
+        elif sec == 'cpu':
+            for which in ('before', 'after'):
+                x = r[which]
+                lines.append(
+                    f'  {which}: {x["label"]}: {_f(x["ticks"], "d")} ticks, '
+                    f'{_f(x["ticks_per_s"], ".0f")} ticks/s, other {_f(x["other_cpu"], ".2f")}'
+                    + ('' if x['ok'] else f'; FAILED: {x["error"]}')
+                )
+                if not x['ok']:
+                    failed_tails.append(x)
+            lines.append(
+                f'  {"node":<12} {"before µs/tick":>15} {"after µs/tick":>14} {"ratio":>6}'
+            )
+            for n in r['nodes']:
+                lines.append(
+                    f'  {n["node"]:<12} {_f(n["before_us"], ".1f"):>15} '
+                    f'{_f(n["after_us"], ".1f"):>14} {_f(n["ratio"], ".2f"):>6}'
+                )
+        elif sec == 'recording':
+            for x in r['runs']:
+                state = 'on ' if x['recording'] else 'off'
+                lines.append(
+                    f'  recording {state}: loop thread {_f(x.get("loop_thread_us"), ".1f"):>6} '
+                    f'µs a tick, process {_f(x.get("process_us"), ".1f"):>6} µs, '
+                    f'{_f(x["ticks_per_s"], ".0f")} ticks/s, other {_f(x["other_cpu"], ".2f")}'
+                    + ('' if x['ok'] else f'; FAILED: {x["error"]}')
+                )
+                if not x['ok'] and x['tail']:
+                    failed_tails.append(x)
+            for i, p in enumerate(r['pairs'], 1):
+                lines.append(
+                    f'  pair {i}: loop thread {p["loop_thread_us"]:+.1f} µs, '
+                    f'process {p["process_us"]:+.1f} µs'
+                )
+        elif sec == 'probe':
+            lines.append(f'  {r["measured"]}')
+            if not r['run']['ok']:
+                failed_tails.append(r['run'])
+    for x in failed_tails:
+        lines += ['', f'output of the failed run "{x["label"]}" (tail):', x['tail']]
     return '\n'.join(lines)
+
+
+def format_summary(table: list[dict]) -> str:
+    """One line per row: what was measured, the target, met or not and why not."""
+    w = max((len(r['name']) for r in table), default=10)
+    wm = max((len(r['measured']) for r in table), default=10)
+    lines = [f'{"row":<{w}}  {"measured":<{wm}}  {"verdict":<7}  target / why not']
+    for r in table:
+        why = f' -- {r["reason"]}' if r['reason'] and r['met'] is not True else ''
+        lines.append(
+            f'{r["name"]:<{w}}  {r["measured"]:<{wm}}  {_verdict(r):<7}  {r["target"] or "-"}'
+            + why
+        )
+    targets = [r for r in table if r['met'] is not None]
+    met = sum(1 for r in targets if r['met'])
+    lines.append(f'targets met: {met} of {len(targets)}')
+    return '\n'.join(lines)
+
+
+def _load() -> str:
+    one, five, fifteen = os.getloadavg()
+    return f'load average {one:.2f} {five:.2f} {fifteen:.2f} ({os.cpu_count()} CPUs)'
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    p.add_argument('--quick', action='store_true', help='short runs (a smoke test, noisier)')
-    p.add_argument(
-        '--seconds', type=float, default=None, help='realtime run length, s (30; quick: 4)'
-    )
-    p.add_argument('--probe', action='store_true', help=argparse.SUPPRESS)
-    p.add_argument('--executor', default='events', help=argparse.SUPPRESS)
+    p.add_argument('--quick', action='store_true', help='2 repeats of 6 s (a smoke test)')
+    p.add_argument('--seconds', type=float, default=None, help='realtime run, s (30)')
+    p.add_argument('--repeats', type=int, default=None, help='realtime repeats per row (5)')
+    p.add_argument('--only', default='', help='comma-separated rows: ' + ','.join(ROWS))
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == '--probe-with-plant':
-        return probe_main('events', with_plant=argv[1:])
+        return probe_main(argv[1:])
     opts = p.parse_args(argv)
-    if opts.probe:
-        return probe_main(opts.executor)
-    started = time.monotonic()
-    table = rows(quick=opts.quick, seconds=opts.seconds)
-    print(format_rows(table))
-    print(f'\n{len(table)} rows, {time.monotonic() - started:.0f} s wall, {os.cpu_count()} CPUs')
+    only = {s for s in opts.only.split(',') if s}
+    if only - set(ROWS):
+        p.error(f'unknown rows {sorted(only - set(ROWS))}; choose from {",".join(ROWS)}')
+    started, load0 = time.monotonic(), _load()
+    table = rows(quick=opts.quick, seconds=opts.seconds, repeats=opts.repeats, only=only)
+    print('whole-graph loop over DDS (out = misses outside VM stalls; latency = measurement')
+    print('published -> its command received; other = cores busy outside the run)')
+    print(f'at the start: {load0}; at the end: {_load()}')
+    print(format_sections(table))
+    print('\nsummary')
+    print(format_summary(table))
+    print(f'\n{len(table)} rows, {time.monotonic() - started:.0f} s wall')
     return 0
 
 
