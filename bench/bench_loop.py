@@ -1300,12 +1300,13 @@ def format_sections(table: list[dict]) -> str:
                 )
                 if not x['ok']:
                     failed_tails.append(x)
+            w = max([len(n['node']) for n in r['nodes']] + [4])
             lines.append(
-                f'  {"node":<12} {"before µs/tick":>15} {"after µs/tick":>14} {"ratio":>6}'
+                f'  {"node":<{w}} {"before µs/tick":>15} {"after µs/tick":>14} {"ratio":>6}'
             )
             for n in r['nodes']:
                 lines.append(
-                    f'  {n["node"]:<12} {_f(n["before_us"], ".1f"):>15} '
+                    f'  {n["node"]:<{w}} {_f(n["before_us"], ".1f"):>15} '
                     f'{_f(n["after_us"], ".1f"):>14} {_f(n["ratio"], ".2f"):>6}'
                 )
         elif sec == 'recording':
