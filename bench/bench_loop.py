@@ -422,26 +422,23 @@ def _tail(path: Path, lines: int = 10) -> str:
     return '\n'.join(kept[-lines:])
 
 
-def _loop_marks(output: str) -> tuple[float | None, float | None]:
-    """Wall-clock stamps of the plant's 'loop closed' and final 'loop: {' log lines."""
-    start = end = None
-    for line in output.splitlines():
-        m = _LOG_LINE.match(line.strip())
-        if not m:
-            continue
-        if m.group(2).startswith('loop closed:'):
-            start = float(m.group(1))
-        elif m.group(2).startswith('loop: {'):
-            end = float(m.group(1))
-    return start, end
+def _plant_mark(line: str) -> tuple[str, float] | None:
+    """('start', wall-clock stamp) for the plant's 'loop closed' log line (the start handshake
+    is over), ('end', stamp) for its final 'loop: {' line, else None."""
+    m = _LOG_LINE.match(line.strip())
+    if m and m.group(2).startswith('loop closed:'):
+        return 'start', float(m.group(1))
+    if m and m.group(2).startswith('loop: {'):
+        return 'end', float(m.group(1))
+    return None
 
 
 def _loop_wall(output: str) -> float | None:
     """Wall seconds between the plant's 'loop closed' and final 'loop: {' log lines."""
-    start, end = _loop_marks(output)
-    if start is None or end is None or end <= start:
+    marks = dict(filter(None, map(_plant_mark, output.splitlines())))
+    if 'start' not in marks or marks.get('end', 0.0) <= marks['start']:
         return None
-    return end - start
+    return marks['end'] - marks['start']
 
 
 class _LogWatch:
@@ -475,12 +472,10 @@ def _supervise(
     while True:
         code = proc.poll()
         for line in watch.lines() if cpu else ():
-            m = _LOG_LINE.match(line.strip())
-            if not m:
-                continue
-            if m.group(2).startswith('loop closed:') and first is None:
+            mark = _plant_mark(line)
+            if mark and mark[0] == 'start' and first is None:
                 first = CpuSnapshot.take(proc.pid)
-            elif m.group(2).startswith('loop: {') and first is not None and last is None:
+            elif mark and mark[0] == 'end' and first is not None and last is None:
                 last = CpuSnapshot.take(proc.pid, {p: v[0] for p, v in first.procs.items()})
         if code is not None:
             break

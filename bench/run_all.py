@@ -28,7 +28,7 @@ BENCHES = (
     ('trajectory', 'bench_trajectory.py', False, 'trajectory planning and sampling'),
     ('plant', 'bench_plant.py', True, 'plant step, dynamics calls, in-process real-time factor'),
     ('recorder', 'bench_recorder.py', True, 'MCAP recorder cost per message'),
-    ('loop', 'bench_loop.py', True, 'the whole graph over DDS: latency, misses, rates'),
+    ('loop', 'bench_loop.py', True, 'the whole graph over DDS: realtime, overload, lockstep, CPU'),
 )
 
 
