@@ -29,7 +29,7 @@ BENCHES = (
     ('plant', 'bench_plant.py', True, 'plant step, dynamics calls, in-process real-time factor'),
     ('recorder', 'bench_recorder.py', True, 'MCAP recorder cost per message'),
     ('sources', 'bench_sources.py', True, 'source gates and stamp checks per loop message'),
-    ('loop', 'bench_loop.py', True, 'the whole graph over DDS: latency, misses, rates'),
+    ('loop', 'bench_loop.py', True, 'the whole graph over DDS: realtime, overload, lockstep, CPU'),
     ('live', 'bench_live_view.py', True, "the live view's cost: off, on, with a client"),
 )
 
