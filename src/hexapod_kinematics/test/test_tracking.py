@@ -235,7 +235,8 @@ def test_the_fused_observer_tick_does_the_same_check():
     twist = np.zeros(6)
     pose_t, twist_t = writer.pose, writer.twist
     args = (
-        js.const, js.spans, js.stamp, js.offsets[0], js.offsets[1], last, 10**10, fused._buf, twist,
+        js.const, js.spans, js.stamp, js.offsets[0], js.offsets[1], last, 10**10,
+        fused._buf, twist,
         pose_t.view, pose_t.stamp, pose_t.offset, twist_t.view, twist_t.stamp, twist_t.offset,
     )  # fmt: skip
     ref_last = -1
