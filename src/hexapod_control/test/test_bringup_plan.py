@@ -12,8 +12,11 @@ from hexapod_control.graph import GRAPH, select
 
 def test_processes_layout_is_one_process_per_node_and_unpinned():
     plans = plan_processes('processes', GRAPH)
-    assert [p.name for p in plans] == [s.name for s in GRAPH]
+    assert [p.name for p in plans] == [s.name for s in GRAPH if not s.extra]  # extras beside
     assert all(len(p.specs) == 1 and p.cpus is None for p in plans)
+    assert 'foxglove' in {s.name for s in GRAPH if s.extra}
+    split = plan_processes('split', GRAPH)
+    assert not any(s.extra for p in split for s in p.specs)
 
 
 def test_split_layout_is_the_stack_and_the_plant_on_a_core_each(monkeypatch):
