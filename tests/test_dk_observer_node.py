@@ -405,3 +405,46 @@ def test_after_a_long_loss_observer_reset_certifies_from_the_home_pose(
         assert np.abs(pe - p).max() < 1e-9
     finally:
         probe.close()
+
+
+def test_after_a_gap_in_the_samples_the_estimate_is_certified_again_by_continuation(
+    observer, rclpy_context, spin
+):
+    """A moving platform (0.11 m/s, 0.6 rad/s) whose samples stop for 60 ms (a stalled host):
+    the tracking test alone cannot certify the next one (the motion bound outgrew every ball),
+    but nothing is ambiguous, so the observer continues from the last certified pose to the new
+    lengths, publishes the true pose with a WARN status (reason ``recertified``) and tracks on;
+    no ERROR, no withheld estimate."""
+    probe = Probe(rclpy_context)
+    try:
+        _wait_matched(probe, spin, observer)
+        g = PRESET.geometry
+        ticks = [*range(0, 20), *range(80, 90)]  # ms: 60 ms without samples after tick 19
+        for k in ticks:
+            stamp = (k + 1) * 1_000_000
+            p, R = moving_pose(k * DT)
+            rho = leg_lengths(g, p, R)
+            probe.pub.publish(cv.joint_state(stamp, rho, np.zeros(6), np.zeros(6)))
+
+            def answered(s=stamp):
+                return s in probe.poses or any(
+                    cv.status_values(st).get('stamp_ns') == str(s) for st in probe.statuses
+                )
+
+            assert spin(probe.executor, answered, timeout=10), k
+        observer.assert_alive()
+        for k in ticks:  # every sample answered with its true pose
+            msg = probe.poses[(k + 1) * 1_000_000]
+            p_est, R_est = cv.pose_from_msg(msg.pose)
+            p, R = moving_pose(k * DT)
+            assert np.abs(p_est - p).max() < 1e-9 and rotation_angle_between(R_est, R) < 1e-9, k
+        by_reason = {}
+        for st in probe.statuses:
+            v = cv.status_values(st)
+            by_reason.setdefault(v.get('reason'), []).append((st, v))
+        assert 'uncertified' not in by_reason
+        (st, v), *_ = by_reason['recertified']
+        assert st.level == DiagnosticStatus.WARN and v['stamp_ns'] == str(81 * 1_000_000)
+        assert v['estimate'] == 'published' and 'after a 61.0 ms gap' in st.message
+    finally:
+        probe.close()

@@ -27,6 +27,17 @@ Refusals go on until an estimate is certified again; ``observer/reset`` (std_srv
 certifies afresh from the start assumption (continuation from the home pose at the next
 measurement), the operator's way back after a long loss of samples.
 
+After a gap in the samples (the stamp more than twice the stream's period after the previous
+one: a stalled host, measurements dropped under overload) the motion bound grows with the time
+since the last certified pose until no ball holds it, although nothing is ambiguous: the
+platform only moved while nobody looked. A refusal right after such a gap, up to
+``observer.recertify_gap`` (0.15 s) since the last certified sample, is certified again by
+continuation from the last certified pose along the straight path in leg space to the new
+lengths (``DirectKinematics.start``, each step certified): the start assumption again (the
+platform did not cross a singularity in the gap, which the guard's singularity margin keeps it
+from), published with a WARN status (reason ``recertified``). Refusals while the samples come
+at their period (an estimate near a singularity, a jump) and after longer gaps are withheld.
+
 The readings are sensor values: with a calibrated preset (``geometry.leg_offsets``,
 ``geometry.sensor_gains``) they become leg lengths gain · reading + offset (rates: gain · rate)
 before the direct kinematics; with the nominal ones (0, 1) they are used as they are.
@@ -96,6 +107,18 @@ class DirectKinematicsObserver(Node):
             'pose for observer.velocity_max)',
             0.0,
             100.0,
+        )
+        self.recertify_gap_ns = int(
+            1e9
+            * declare(
+                self,
+                'observer.recertify_gap',
+                0.15,
+                'after a gap in the samples, a refused estimate at most this long after the last '
+                'certified one is certified again by continuation from it, s (0: never)',
+                0.0,
+                10.0,
+            )
         )
         self.uncertified = declare(
             self,
@@ -180,9 +203,10 @@ class DirectKinematicsObserver(Node):
         self.sensor_model = None if g.identity_sensors else g
         self.lengths = np.zeros(6)
         self.rates = np.zeros(6)
-        # The kernel's stamps: [0] the last solved measurement (the StampStream's cell: the
-        # stream's newest accepted stamp), [1] the last certified one (ns).
-        self._last = np.full(2, -1, dtype=np.int64)
+        # The kernel's stamps (ns): [0] the last solved measurement (the StampStream's cell: the
+        # stream's newest accepted stamp), [1] the last certified one, [2] the solved one before
+        # [0], [3] the smallest spacing of two solved measurements (the stream's period).
+        self._last = np.full(4, -1, dtype=np.int64)
         self.stream = StampStream(round(max_gap * 1e9), cell=self._last)
         self.max_gap_ns = self.stream.max_gap_ns
         self.last_foreign_status_ns = -(1 << 62)
@@ -231,7 +255,10 @@ class DirectKinematicsObserver(Node):
                 self._converged(stamp)
                 return
             if code == lk.UNCERTIFIED:
-                self._refused(stamp)
+                if self._after_gap(stamp):  # decode, and certify again by continuation
+                    self._observe_generic(data)
+                else:
+                    self._refused(stamp)
                 return
             if code == lk.OUT_OF_ORDER or code == lk.AHEAD:
                 if self.stream.rejected(stamp) == REBASED:
@@ -296,19 +323,69 @@ class DirectKinematicsObserver(Node):
         if code != CONVERGED:
             self._fail(stamp, REASONS[code], f'direct kinematics failed: {REASONS[code]}')
             return
-        self.last_stamp = stamp
+        last = self._last
+        if stamp != last[0]:  # (the compiled tick already booked a measurement it passed on)
+            if 0 <= last[0] < stamp and (last[3] < 0 or stamp - last[0] < last[3]):
+                last[3] = stamp - last[0]
+            last[2] = last[0]
+            self.last_stamp = stamp
+        gap = ''
         if self.tracked:
-            verdict = self.solver.track((stamp - int(self._last[1])) * 1e-9)
+            verdict = self.solver.track((stamp - int(last[1])) * 1e-9)
             if verdict == TRACK_REFUSED and self.uncertified == 'hold':
-                self._refused(stamp)
-                return
-            self._last[1] = stamp
+                gap = self._recertify(stamp, lengths)
+                if not gap:
+                    self._refused(stamp)
+                    return
+            last[1] = stamp
         self.solver.twist_into(rates, self.twist)
         self.pose_pub.publish(
             self.writer.pose_bytes(stamp, self.solver.out_position, self.solver.out_rotation)
         )
         self.twist_pub.publish(self.writer.twist_bytes(stamp, self.twist))
-        self._converged(stamp)
+        if gap:
+            self._recertified(stamp, gap)
+        else:
+            self._converged(stamp)
+
+    def _after_gap(self, stamp: int) -> bool:
+        """Is ``stamp`` (just solved) the first sample after a gap, within ``recertify_gap`` of
+        the last certified one (module docstring)?"""
+        last = self._last
+        period = int(last[3])
+        return bool(
+            self.recertify_gap_ns
+            and period > 0
+            and stamp - int(last[2]) > 2 * period
+            and 0 <= stamp - int(last[1]) <= self.recertify_gap_ns
+        )
+
+    def _recertify(self, stamp: int, lengths: np.ndarray) -> str:
+        """After a gap, certify the measurement by continuation from the last certified pose
+        (the estimate ``track`` went back to); the gap's description, or '' (not after a gap,
+        or the continuation failed: refused)."""
+        if not self._after_gap(stamp):
+            return ''
+        gap_ms = (stamp - int(self._last[2])) * 1e-6
+        since_ms = (stamp - int(self._last[1])) * 1e-6
+        start = self.solver.start(lengths, max_steps=64)
+        if not start.certified:
+            self.log('warning', f'no certified continuation after a {gap_ms:.1f} ms gap '
+                     f'({start.reason}): refused')  # fmt: skip
+            return ''
+        self.solver.solve_into(lengths)  # the outputs (radius, mode sign) of the result
+        return (
+            f'estimate certified again by continuation from the last certified pose '
+            f'({since_ms:.1f} ms before) after a {gap_ms:.1f} ms gap in the samples, '
+            f'{start.steps} steps'
+        )
+
+    def _recertified(self, stamp: int, why: str) -> None:
+        self.stream.accepted()
+        self.window.add(self.solver)
+        self.window.recertified += 1
+        self.log('warning', why)
+        self._publish_status(stamp, 'WARN', why, self.solver, 'recertified')
 
     @property
     def last_stamp(self) -> int:
@@ -435,6 +512,7 @@ class DirectKinematicsObserver(Node):
             'window_residual_max': w.residual_max,
             'window_certified_radius_min': w.radius_min,
             'window_uncertified': w.uncertified,
+            'window_recertified': w.recertified,
             'window_certificate_margin_min': w.margin_min,
             'failures': w.failures,
             'foreign_refused': w.foreign,
@@ -471,6 +549,7 @@ class _Window:
         self.residual_max = 0.0
         self.radius_min = math.inf
         self.uncertified = 0
+        self.recertified = 0
         self.margin_min = math.inf
 
     def add(self, solver) -> None:
