@@ -81,6 +81,8 @@
     timing.warmup: 0.1                # s (sim): realtime starts with this much lockstep, not
                                       # counted (first-call costs of compiled kernels)
     timing.clock_after_answer: true  # realtime: /clock t_k once tick k is answered
+    timing.pace_timeout: 0.005        # s (sim), realtime: while a measurement is unanswered, hold
+                                      # the next ones back this long at most (0: every tick)
     timing.start_timeout: 120.0       # s (wall) to wait for the loop to close at start
     plant.command_timeout: 0.05       # s (sim) without commands -> brake
     plant.end_stops: true             # limit switches at the stroke ends: brake, latched until

@@ -21,6 +21,8 @@ import dataclasses
 import numpy as np
 
 STALL_THRESHOLD_NS = 5_000_000
+PACED = -1
+"""``tick``'s ``published_ns`` of a tick held back by pacing (0: skipped, the plant overslept)."""
 
 
 @dataclasses.dataclass
@@ -37,6 +39,8 @@ class LoopSummary:
     latency_p50_us: float
     latency_p99_us: float
     latency_max_us: float
+    paced: int = 0
+    """Ticks integrated but not published while the measurement before was unanswered."""
 
     @property
     def misses_outside_stalls(self) -> int:
@@ -62,7 +66,7 @@ class LoopStats:
         # them instead of converting Python lists: ~1 ms for a 5,000-tick window at 5 kHz).
         self.size = 0  # ticks recorded: [0, size)
         self._due = np.zeros(0, dtype=np.int64)  # wall time tick k was due (lockstep: published)
-        self._published = np.zeros(0, dtype=np.int64)  # 0 = skipped (never published)
+        self._published = np.zeros(0, dtype=np.int64)  # 0 = skipped, PACED = held back
         self._answered = np.zeros(0, dtype=np.int64)  # 0 = no answer
         self._missed = np.zeros(0, dtype=bool)
         self._grow(1024)
@@ -117,7 +121,8 @@ class LoopStats:
         self._loop_cpu = thread_cpu_ns
 
     def tick(self, k: int, due_ns: int, published_ns: int) -> None:
-        """Tick k was due at ``due_ns`` and published at ``published_ns`` (0: skipped)."""
+        """Tick k was due at ``due_ns`` and published at ``published_ns`` (0: skipped;
+        ``PACED``: held back)."""
         if k >= self.size:
             if k >= self._due.size:
                 self._grow(max(2 * self._due.size, k + 1))
@@ -173,4 +178,5 @@ class LoopStats:
             latency_p50_us=float(np.percentile(lat, 50)) if lat.size else float('nan'),
             latency_p99_us=float(np.percentile(lat, 99)) if lat.size else float('nan'),
             latency_max_us=float(lat.max()) if lat.size else float('nan'),
+            paced=int(np.count_nonzero(pub == PACED)),
         )

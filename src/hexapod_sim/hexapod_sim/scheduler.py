@@ -20,6 +20,13 @@ Phases, in order:
     k is then integrated with the held command (zero-order hold). Ticks the plant itself overslept
     are integrated but not published, and counted as misses. ``/clock`` t_k goes out once tick k
     is answered (``clock_after_answer``), so what the clock drives runs in the tick's slack.
+  * pacing (realtime, ``pace_ticks`` > 1): while the last published measurement is unanswered,
+    the ticks after it are integrated (zero-order hold) but not published, for at most
+    ``pace_ticks`` ticks; the next measurement goes out on the first tick after the answer. The
+    newest-sample rule at the source: a graph that answers slower than the rate gets one
+    measurement at a time instead of a stream it works through and drops, so its work per
+    answer stays that of one tick and it answers as often as it can. A graph that answers within
+    the period never meets it; lockstep is this with no limit.
   * warm-up: the first ``warmup_ticks`` run in lockstep and are not counted.
 - ``drain``: the run is over (``duration_ticks``); the last tick's answer is awaited for at most
   ``drain_ns`` so the log is complete; then ``done``.
@@ -32,7 +39,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Protocol
 
-from hexapod_sim.loop_stats import LoopStats
+from hexapod_sim.loop_stats import PACED, LoopStats
 
 HANDSHAKE, WARMUP, LOCKSTEP, REALTIME, DRAIN, DONE = (
     'handshake',
@@ -56,6 +63,9 @@ class TimingConfig:
     lockstep_timeout_ns: int = 500_000_000
     busy_wait_ns: int = 1_000_000
     warmup_ticks: int = 0
+    pace_ticks: int = 0
+    """Realtime: the most ticks a measurement is held back while the last one is unanswered
+    (module docstring); 0 or 1: every tick is published."""
     clock_after_answer: bool = True
     start_timeout_ns: int = 120_000_000_000
     recording: bool = False
@@ -294,7 +304,11 @@ class TickScheduler:
             self._step(k)
             k += 1
         self._close_realtime(k - 1, self._origin + k * P)
-        self._publish(k, self._origin + k * P)
+        if k - self.k_pub < c.pace_ticks and not self.stats.answered_at(self.k_pub):
+            self.stats.tick(k, self._origin + k * P, PACED)  # the one in flight is unanswered
+            self._step(k)
+        else:
+            self._publish(k, self._origin + k * P)
         self._rt_k = k + 1
         return NO_WAIT
 

@@ -251,3 +251,42 @@ def test_a_bad_timing_config_names_the_field():
         TimingConfig(mode='lock_step', period_ns=P)
     with pytest.raises(ValueError, match='period_ns'):
         TimingConfig(mode='lockstep', period_ns=0)
+
+
+def test_realtime_pacing_holds_measurements_back_while_one_is_unanswered():
+    """Tick 1's answer comes 2.5 periods late: ticks 2 and 3 are integrated (held command) but
+    not published; tick 4, the first due after the answer, is. An answer that never comes holds
+    them back for at most pace_ticks, then the next is published anyway."""
+    sched, io = _scheduler('realtime', clock_after_answer=False, pace_ticks=4)
+    t0 = _handshake(sched, io)
+    _at(sched, io, t0)
+    _at(sched, io, t0 + P)  # tick 1 published
+    io.calls.clear()
+    _at(sched, io, t0 + 2 * P)
+    _at(sched, io, t0 + 3 * P)
+    assert io.names('publish') == [] and io.names('step') == [
+        ('step', 1),
+        ('step', 2),
+        ('step', 3),
+    ]
+    _answer(sched, io, 1, t0 + 3 * P + 500_000)
+    _at(sched, io, t0 + 4 * P)
+    assert io.names('publish') == [('publish', 4)]
+    s = sched.stats.summary()
+    assert s.paced == 2 and s.skipped == 0 and sched.stats.missed[1]  # answered late: a miss
+    io.calls.clear()
+    for k in range(5, 10):  # tick 4 is never answered
+        _at(sched, io, t0 + k * P)
+    assert io.names('publish') == [('publish', 8)]  # 5, 6, 7 held back: 4 ticks at most
+    assert sched.stats.summary().paced == 5
+
+
+def test_without_pacing_every_realtime_tick_is_published():
+    sched, io = _scheduler('realtime', clock_after_answer=False)
+    t0 = _handshake(sched, io)
+    _at(sched, io, t0)
+    io.calls.clear()
+    for k in range(1, 5):  # nothing is ever answered
+        _at(sched, io, t0 + k * P)
+    assert io.names('publish') == [('publish', k) for k in range(1, 5)]
+    assert sched.stats.summary().paced == 0

@@ -130,7 +130,7 @@ class PlantNode(Node):
 
         self._window_first = 0
         self._totals = dict.fromkeys(
-            ('ticks', 'answered', 'misses', 'misses_in_stalls', 'skipped'), 0
+            ('ticks', 'answered', 'misses', 'misses_in_stalls', 'skipped', 'paced'), 0
         )
         self.command = self.sim.applied_forces.copy()  # the held command
         self.command_tick = -1
@@ -507,6 +507,7 @@ class PlantNode(Node):
                 'misses_outside_stalls': total.misses_outside_stalls,
                 'misses_in_stalls': total.misses_in_stalls,
                 'skipped_ticks': total.skipped,
+                'paced_ticks': total.paced,
                 'vm_stalls': total.stalls,
                 # the whole run in the final status, else the window since the last one
                 'latency_p50_us': total.latency_p50_us,

@@ -64,6 +64,19 @@ def declare_timing(node: Node, mode: str, period_ns: int, recording: bool) -> Ti
             1.0,
         ),
         warmup_ticks=round(warmup_s * 1e9 / period_ns),
+        pace_ticks=round(
+            1e9
+            * declare(
+                node,
+                'timing.pace_timeout',
+                0.005,
+                'realtime: while the last measurement is unanswered, later ticks are integrated '
+                'but not published, for at most this long, s (sim; 0: publish every tick)',
+                0.0,
+                1.0,
+            )
+            / period_ns
+        ),
         clock_after_answer=declare(
             node,
             'timing.clock_after_answer',
