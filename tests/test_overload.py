@@ -120,12 +120,18 @@ kernel shares each core between the loop and a hog, and the loop waits a whole t
 
 
 def test_500_hz_rides_through_a_cpu_hog_on_both_cores(graph, tmp_path):
-    """A busy process on each core for 2 s in the middle of a 6 s run at 500 Hz."""
-    log = _start(graph, tmp_path, 'hog', 500, 6.0, sets=HOG_SETS)
+    """A busy process on each core for 2 s in the middle of a 6 s run at 500 Hz; 100 ms after
+    the hogs end the loop is back to its miss rate from before them (the plant's per-tick trace:
+    wall times on the same monotonic clock as this process's)."""
+    trace = tmp_path / 'hog.npz'
+    log = _start(
+        graph, tmp_path, 'hog', 500, 6.0, sets=(*HOG_SETS, f'plant:plant.trace_path={trace}')
+    )
     hogs = []
     try:
         assert _wait_for_line(graph, 'hog', r'warm-up done', 120.0), graph.processes.output('hog')
         time.sleep(1.5)
+        hogs_start = time.perf_counter_ns()
         hogs = _hog(2)
         time.sleep(2.0)
     finally:
@@ -133,4 +139,12 @@ def test_500_hz_rides_through_a_cpu_hog_on_both_cores(graph, tmp_path):
             with contextlib.suppress(ProcessLookupError):
                 h.kill()
             h.wait(timeout=10)
+        hogs_end = time.perf_counter_ns()
     _check_degraded_not_collapsed(graph, tmp_path, 'hog', log)
+    t = np.load(trace)
+    due, missed = t['due'], t['missed'].astype(bool)
+    before = missed[(due > hogs_start - 1_000_000_000) & (due < hogs_start)]
+    after = missed[due > hogs_end + 100_000_000]
+    assert before.size > 200 and after.size > 200, (before.size, after.size)
+    # nominal again: no worse than before the hogs, give or take this VM's own 1-3 % of stalls
+    assert after.mean() <= max(2 * before.mean(), 0.03), (before.mean(), after.mean())

@@ -478,5 +478,20 @@ class ProgramRunner:
         while self._next < len(commands) and commands[self._next].time <= t + _TIME_TOLERANCE:
             command = commands[self._next]
             self._next += 1
-            issued.append((command, command.issue(generator, max(t, generator.time))))
+            issued.append((command, command.issue(generator, _issue_time(command, generator, t))))
         return issued
+
+
+ON_TIME = 0.005
+"""s: a command found due this much after its time or less is issued at its time."""
+
+
+def _issue_time(command: ScheduledCommand, generator: TrajectoryGenerator, t: float) -> float:
+    """When a command found due at tick ``t`` starts: at its own time, where the program was
+    compiled and validated (the path planned then starts at the reference's state there, so it
+    is followed as it is: no planning or validation in the loop, which takes tens of ms for a
+    waypoint path), unless the generator has moved past that time or it is more than ``ON_TIME``
+    ago (then the reference has gone on, and the command is planned from the state at ``t``)."""
+    if generator.time <= command.time and t - command.time <= ON_TIME:
+        return command.time
+    return max(t, generator.time)
