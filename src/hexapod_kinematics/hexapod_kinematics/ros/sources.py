@@ -265,6 +265,7 @@ class SourceGate:
         self._lookup_at = 0
         self.foreign: dict[bytes, Foreign] = {}
         self.refused = 0
+        self.unattributed = 0  # admitted without attribution: the lone publisher's (admit)
         self.reason = ''
         self.events: list[str] = []  # adoptions and restarts, for the node to log
 
@@ -287,6 +288,13 @@ class SourceGate:
             return self._refuse(None, f'{status.current_count} publishers and {self.unavailable}')
         gid = self._attribute(data)
         if gid is None:
+            # Its shadow twin did not arrive within ATTRIBUTION_WAIT_NS (a loaded host preempted
+            # the DDS thread between the two readers). With one publisher matched and no other
+            # ever seen, it can only be that one's: refusing it would drop a good sample (the
+            # plant's first measurements while the gate leaves its fast path at start).
+            if status.current_count == 1 and not self.foreign:
+                self.unattributed += 1
+                return True
             return self._refuse(None, 'sample not attributable to a publisher')
         if gid == self.adopted:
             self._adopted_seen_ns = time.monotonic_ns()
