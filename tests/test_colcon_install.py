@@ -152,7 +152,11 @@ def test_installed_node_starts_and_stops_on_sigint(
             proc.kill()
             pytest.fail(f'{exe} never joined the graph:\n{proc.stdout.read().decode()[-3000:]}')
         os.killpg(proc.pid, signal.SIGINT)
-        rc = proc.wait(timeout=20)
+        # A node is in the graph as soon as it is created; its constructor may still be
+        # compiling kernels (a fresh install has no numba cache: the guard's closed-chain kernel
+        # takes tens of seconds on a loaded host), and a compile cannot be interrupted. The stop
+        # request is seen once it returns.
+        rc = proc.wait(timeout=180)
         assert rc == 0, f'{exe} exited {rc} on SIGINT:\n{proc.stdout.read().decode()[-3000:]}'
     finally:
         if proc.poll() is None:
