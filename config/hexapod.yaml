@@ -32,6 +32,8 @@
                                       # ball holds the last certified pose plus the motion bound
     observer.uncertified: hold        # an uncertified estimate: hold (withheld; the controller
                                       # holds, the guard stops) or publish (sent, WARN status)
+    observer.recertify_gap: 1.0       # s: a refusal after lost samples, the last certified one at
+                                      # most this old, is certified again by continuation from it
     # observer.velocity_max: 6 floats, m/s and rad/s per axis, the motion bound (default: the
     #   preset's motion.velocity_max); observer.certificate_length: m/rad (0: chosen at home)
     observer.stale_timeout: 0.1       # s behind /clock (needs use_sim_time); then rejected

@@ -365,7 +365,7 @@ def test_the_certificate_withholds_what_could_be_another_assembly_mode(
 def test_after_a_long_loss_observer_reset_certifies_from_the_home_pose(
     observer, rclpy_context, spin
 ):
-    """Samples that stop for 0.2 s leave a motion box (16 mm at 0.08 m/s) no uniqueness ball
+    """Samples that stop for 1.2 s leave a motion box (96 mm at 0.08 m/s) no uniqueness ball
     holds: refused, and refused again however often the same lengths come. observer/reset
     (std_srvs/Trigger) certifies afresh by continuation from the home pose."""
     from std_srvs.srv import Trigger
@@ -390,18 +390,18 @@ def test_after_a_long_loss_observer_reset_certifies_from_the_home_pose(
 
         send(1_000_000)
         assert 1_000_000 in probe.poses  # the start, from home
-        send(201_000_000)
-        send(202_000_000)
-        assert not {201_000_000, 202_000_000} & set(probe.poses)
+        send(1_201_000_000)
+        send(1_202_000_000)
+        assert not {1_201_000_000, 1_202_000_000} & set(probe.poses)
         values = cv.status_values(probe.statuses[-1])
-        assert values['reason'] == 'uncertified' and float(values['motion_bound_dt']) >= 0.2
+        assert values['reason'] == 'uncertified' and float(values['motion_bound_dt']) >= 1.2
         assert spin(probe.executor, client.service_is_ready, timeout=10)
         future = client.call_async(Trigger.Request())
         assert spin(probe.executor, future.done, timeout=10)
         assert future.result().success, future.result().message
-        send(203_000_000)
-        assert 203_000_000 in probe.poses
-        pe, _ = cv.pose_from_msg(probe.poses[203_000_000].pose)
+        send(1_203_000_000)
+        assert 1_203_000_000 in probe.poses
+        pe, _ = cv.pose_from_msg(probe.poses[1_203_000_000].pose)
         assert np.abs(pe - p).max() < 1e-9
     finally:
         probe.close()
@@ -445,6 +445,6 @@ def test_after_a_gap_in_the_samples_the_estimate_is_certified_again_by_continuat
         assert 'uncertified' not in by_reason
         (st, v), *_ = by_reason['recertified']
         assert st.level == DiagnosticStatus.WARN and v['stamp_ns'] == str(81 * 1_000_000)
-        assert v['estimate'] == 'published' and 'after a 61.0 ms gap' in st.message
+        assert v['estimate'] == 'published' and '61.0 ms before' in st.message
     finally:
         probe.close()

@@ -231,7 +231,7 @@ def test_the_fused_observer_tick_does_the_same_check():
     reference = DirectKinematics(G, backend='numpy', velocity_max=VMAX)
     fused = DirectKinematics(G, velocity_max=VMAX)
     js, writer = cv.JS3, cv.PoseWriter()
-    last = np.full(4, -1, dtype=np.int64)
+    last = np.full(2, -1, dtype=np.int64)
     twist = np.zeros(6)
     pose_t, twist_t = writer.pose, writer.twist
     args = (

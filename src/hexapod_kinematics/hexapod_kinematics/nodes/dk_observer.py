@@ -27,16 +27,16 @@ Refusals go on until an estimate is certified again; ``observer/reset`` (std_srv
 certifies afresh from the start assumption (continuation from the home pose at the next
 measurement), the operator's way back after a long loss of samples.
 
-After a gap in the samples (the stamp more than twice the stream's period after the previous
-one: a stalled host, measurements dropped under overload) the motion bound grows with the time
-since the last certified pose until no ball holds it, although nothing is ambiguous: the
-platform only moved while nobody looked. A refusal right after such a gap, up to
-``observer.recertify_gap`` (0.15 s) since the last certified sample, is certified again by
-continuation from the last certified pose along the straight path in leg space to the new
-lengths (``DirectKinematics.start``, each step certified): the start assumption again (the
-platform did not cross a singularity in the gap, which the guard's singularity margin keeps it
-from), published with a WARN status (reason ``recertified``). Refusals while the samples come
-at their period (an estimate near a singularity, a jump) and after longer gaps are withheld.
+Samples lost to a stalled host (or a respawned observer's first slow ticks) make the motion bound
+grow with the time since the last certified pose until no ball holds it, although nothing is
+ambiguous. So a refusal after a gap, when at least half of the samples expected since the last
+certified one never came (``timing.rate``) and that one is at most ``observer.recertify_gap``
+(1 s) old, is certified again by continuation from the last certified pose along the straight
+path in leg space to the new lengths (``DirectKinematics.start``, each step certified by its own
+uniqueness ball): the start assumption again (the platform did not cross a singularity in the
+gap, which the guard's singularity margin keeps it from), published with a WARN status (reason
+``recertified``). Refusals while the samples keep coming (an estimate near a singularity, a jump:
+what the certificate is for) and after a longer loss (``observer/reset``) are withheld.
 
 The readings are sensor values: with a calibrated preset (``geometry.leg_offsets``,
 ``geometry.sensor_gains``) they become leg lengths gain · reading + offset (rates: gain · rate)
@@ -74,6 +74,7 @@ from hexapod_kinematics.ros.params import (
     ConfigError,
     declare,
     declare_robot,
+    declare_tick_period_ns,
     declare_timing_mode,
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
@@ -108,12 +109,14 @@ class DirectKinematicsObserver(Node):
             0.0,
             100.0,
         )
+        self.period_ns = declare_tick_period_ns(self)
+        self.refused_since = 0  # estimates refused since the last certified one
         self.recertify_gap_ns = int(
             1e9
             * declare(
                 self,
                 'observer.recertify_gap',
-                0.15,
+                1.0,
                 'after a gap in the samples, a refused estimate at most this long after the last '
                 'certified one is certified again by continuation from it, s (0: never)',
                 0.0,
@@ -203,10 +206,9 @@ class DirectKinematicsObserver(Node):
         self.sensor_model = None if g.identity_sensors else g
         self.lengths = np.zeros(6)
         self.rates = np.zeros(6)
-        # The kernel's stamps (ns): [0] the last solved measurement (the StampStream's cell: the
-        # stream's newest accepted stamp), [1] the last certified one, [2] the solved one before
-        # [0], [3] the smallest spacing of two solved measurements (the stream's period).
-        self._last = np.full(4, -1, dtype=np.int64)
+        # The kernel's stamps: [0] the last solved measurement (the StampStream's cell: the
+        # stream's newest accepted stamp), [1] the last certified one (ns).
+        self._last = np.full(2, -1, dtype=np.int64)
         self.stream = StampStream(round(max_gap * 1e9), cell=self._last)
         self.max_gap_ns = self.stream.max_gap_ns
         self.last_foreign_status_ns = -(1 << 62)
@@ -255,7 +257,7 @@ class DirectKinematicsObserver(Node):
                 self._converged(stamp)
                 return
             if code == lk.UNCERTIFIED:
-                if self._after_gap(stamp):  # decode, and certify again by continuation
+                if self._recertifiable(stamp):  # decode, and certify again by continuation
                     self._observe_generic(data)
                 else:
                     self._refused(stamp)
@@ -324,11 +326,7 @@ class DirectKinematicsObserver(Node):
             self._fail(stamp, REASONS[code], f'direct kinematics failed: {REASONS[code]}')
             return
         last = self._last
-        if stamp != last[0]:  # (the compiled tick already booked a measurement it passed on)
-            if 0 <= last[0] < stamp and (last[3] < 0 or stamp - last[0] < last[3]):
-                last[3] = stamp - last[0]
-            last[2] = last[0]
-            self.last_stamp = stamp
+        last[0] = stamp
         gap = ''
         if self.tracked:
             verdict = self.solver.track((stamp - int(last[1])) * 1e-9)
@@ -348,39 +346,38 @@ class DirectKinematicsObserver(Node):
         else:
             self._converged(stamp)
 
-    def _after_gap(self, stamp: int) -> bool:
-        """Is ``stamp`` (just solved) the first sample after a gap, within ``recertify_gap`` of
-        the last certified one (module docstring)?"""
-        last = self._last
-        period = int(last[3])
-        return bool(
-            self.recertify_gap_ns
-            and period > 0
-            and stamp - int(last[2]) > 2 * period
-            and 0 <= stamp - int(last[1]) <= self.recertify_gap_ns
+    def _recertifiable(self, stamp: int) -> bool:
+        """May a refused estimate of ``stamp`` be certified again by continuation (module
+        docstring): samples were lost since the last certified one (at least half of those the
+        rate gives never came), which is at most ``recertify_gap`` old?"""
+        since = stamp - int(self._last[1])
+        received = self.refused_since + 1  # this one too
+        return (
+            bool(self.recertify_gap_ns)
+            and 0 < since <= self.recertify_gap_ns
+            and 2 * received * self.period_ns < since
         )
 
     def _recertify(self, stamp: int, lengths: np.ndarray) -> str:
-        """After a gap, certify the measurement by continuation from the last certified pose
-        (the estimate ``track`` went back to); the gap's description, or '' (not after a gap,
-        or the continuation failed: refused)."""
-        if not self._after_gap(stamp):
+        """Certify the measurement by continuation from the last certified pose (the estimate
+        ``track`` went back to); why, or '' (not ``_recertifiable``, or the continuation failed:
+        refused)."""
+        if not self._recertifiable(stamp):
             return ''
-        gap_ms = (stamp - int(self._last[2])) * 1e-6
         since_ms = (stamp - int(self._last[1])) * 1e-6
         start = self.solver.start(lengths, max_steps=64)
         if not start.certified:
-            self.log('warning', f'no certified continuation after a {gap_ms:.1f} ms gap '
-                     f'({start.reason}): refused')  # fmt: skip
+            self.log('warning', f'no certified continuation from the pose certified '
+                     f'{since_ms:.1f} ms before ({start.reason}): refused')  # fmt: skip
             return ''
         self.solver.solve_into(lengths)  # the outputs (radius, mode sign) of the result
         return (
-            f'estimate certified again by continuation from the last certified pose '
-            f'({since_ms:.1f} ms before) after a {gap_ms:.1f} ms gap in the samples, '
-            f'{start.steps} steps'
+            f'estimate certified again by continuation from the last certified pose, '
+            f'{since_ms:.1f} ms before ({start.steps} steps)'
         )
 
     def _recertified(self, stamp: int, why: str) -> None:
+        self.refused_since = 0
         self.stream.accepted()
         self.window.add(self.solver)
         self.window.recertified += 1
@@ -422,6 +419,7 @@ class DirectKinematicsObserver(Node):
             self.last_level = 'FOREIGN'  # the next good solve reports OK again
 
     def _converged(self, stamp: int) -> None:
+        self.refused_since = 0
         self.stream.accepted()
         self.window.add(self.solver)
         verdict = self.solver.out_verdict if self.tracked else TRACK_OFF
@@ -443,6 +441,7 @@ class DirectKinematicsObserver(Node):
         self.window.add(self.solver)
         self.window.uncertified += 1
         self.window.failures += 1
+        self.refused_since += 1
         self.stream.accepted()  # in order and solved: the stream is there (only not sent)
         message = self._why_uncertified()
         self.log('warning', message)

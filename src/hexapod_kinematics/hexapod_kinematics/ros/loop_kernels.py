@@ -53,11 +53,9 @@ def observe(
     started in ``dk``, the ``DirectKinematics`` buffer) → the tracking-safety test
     (``dk_compiled.dk_track``, when configured) → the pose and twist messages.
 
-    ``last`` (4,) int64, updated here: [0] the stamp of the last solved measurement (the
-    ``stamps.StampStream`` cell), [1] of the last certified one (the test's dt is the time since
-    it), [2] of the solved measurement before [0], [3] the smallest spacing of two solved
-    measurements seen (ns, -1 before two; the stream's period). ``max_gap``: ns a stamp may be
-    ahead of ``last[0]``.
+    ``last`` (2,) int64: the stamps of the last solved measurement (the ``stamps.StampStream``
+    cell) and of the last certified one, updated here; the test's dt is the time since the last
+    certified one. ``max_gap``: ns a stamp may be ahead of ``last[0]``.
     Returns (code, stamp): ``dk_compiled.CONVERGED`` (both messages written), another
     ``dk_compiled.REASONS`` index (the solve failed), a negative ``dk_compiled`` input code, or
     ``LAYOUT``, ``NON_FINITE``, ``OUT_OF_ORDER`` (older than ``last[0]``), ``AHEAD`` (more than
@@ -81,10 +79,6 @@ def observe(
     code = dk_solve(dk, rho)
     if code != CONVERGED:
         return code, stamp
-    previous = last[0]
-    if 0 <= previous < stamp and (last[3] < 0 or stamp - previous < last[3]):
-        last[3] = stamp - previous
-    last[2] = previous
     last[0] = stamp
     result = CONVERGED
     if tracked:
