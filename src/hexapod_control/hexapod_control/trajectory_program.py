@@ -493,5 +493,5 @@ def _issue_time(command: ScheduledCommand, generator: TrajectoryGenerator, t: fl
     waypoint path), unless the generator has moved past that time or it is more than ``ON_TIME``
     ago (then the reference has gone on, and the command is planned from the state at ``t``)."""
     if generator.time <= command.time and t - command.time <= ON_TIME:
-        return command.time
+        return min(command.time, t)  # (a time due within _TIME_TOLERANCE after t: at t)
     return max(t, generator.time)

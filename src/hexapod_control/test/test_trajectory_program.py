@@ -165,3 +165,32 @@ def test_an_infeasible_circle_is_rejected_at_compile_time():
     fast = EXAMPLE_PROGRAM.replace('period: 1.5', 'period: 0.5').replace('ramp: 0.75', 'ramp: 0.3')
     with pytest.raises(ProgramError, match=r'steps\[4\] \(circle 4\): rejected: waypoint timing'):
         compile_program(parse_program(fast), LIMITS, DT, HOME, np.eye(3))
+
+
+def test_a_command_found_due_ticks_late_starts_at_its_time_on_its_compiled_path():
+    """Realtime publishes only the ticks the clock reaches: a command found due up to ON_TIME
+    after its time starts at its time and follows the path compiled for it (no planning in the
+    loop), a later one is planned from the state at the tick, and a time just after the tick
+    (within the due tolerance) starts at the tick, never after the time being published."""
+    from hexapod_control.trajectory_program import ON_TIME
+
+    schedule = compile_program(parse_program(EXAMPLE_PROGRAM), LIMITS, DT, HOME, np.eye(3))
+    first = schedule.commands[0]
+    for late, started in (
+        (3.5 * DT, first.time),
+        (ON_TIME + 2 * DT, first.time + ON_TIME + 2 * DT),
+    ):
+        g = TrajectoryGenerator(LIMITS, DT, HOME, np.eye(3))
+        runner = ProgramRunner(schedule)
+        g.update(first.time - DT)
+        t = first.time + late
+        ((command, result),) = runner.issue_due(g, t)
+        assert result.accepted and command is first and result.path is first.path
+        s = g.update(t)
+        assert_allclose(s.position, first.path.sample(t - started).position, rtol=0, atol=1e-15)
+    g = TrajectoryGenerator(LIMITS, DT, HOME, np.eye(3))
+    runner = ProgramRunner(schedule)
+    t = schedule.commands[0].time - 5e-10  # due within the tolerance, a hair before its time
+    ((_, result),) = runner.issue_due(g, t)
+    assert result.accepted
+    g.update(t)  # no 'update time before the last time seen'
