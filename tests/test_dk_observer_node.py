@@ -410,7 +410,8 @@ def test_after_a_long_loss_observer_reset_certifies_from_the_home_pose(
 def test_after_a_gap_in_the_samples_the_estimate_is_certified_again_by_continuation(
     observer, rclpy_context, spin
 ):
-    """A moving platform (0.11 m/s, 0.6 rad/s) whose samples stop for 60 ms (a stalled host):
+    """A moving platform (0.057 m/s, 0.3 rad/s: within the motion bound) whose samples stop for
+    60 ms (a stalled host):
     the tracking test alone cannot certify the next one (the motion bound outgrew every ball),
     but nothing is ambiguous, so the observer continues from the last certified pose to the new
     lengths, publishes the true pose with a WARN status (reason ``recertified``) and tracks on;
@@ -422,7 +423,7 @@ def test_after_a_gap_in_the_samples_the_estimate_is_certified_again_by_continuat
         ticks = [*range(0, 20), *range(80, 90)]  # ms: 60 ms without samples after tick 19
         for k in ticks:
             stamp = (k + 1) * 1_000_000
-            p, R = moving_pose(k * DT)
+            p, R = moving_pose(0.5 * k * DT)
             rho = leg_lengths(g, p, R)
             probe.pub.publish(cv.joint_state(stamp, rho, np.zeros(6), np.zeros(6)))
 
@@ -436,7 +437,7 @@ def test_after_a_gap_in_the_samples_the_estimate_is_certified_again_by_continuat
         for k in ticks:  # every sample answered with its true pose
             msg = probe.poses[(k + 1) * 1_000_000]
             p_est, R_est = cv.pose_from_msg(msg.pose)
-            p, R = moving_pose(k * DT)
+            p, R = moving_pose(0.5 * k * DT)
             assert np.abs(p_est - p).max() < 1e-9 and rotation_angle_between(R_est, R) < 1e-9, k
         by_reason = {}
         for st in probe.statuses:
@@ -446,5 +447,43 @@ def test_after_a_gap_in_the_samples_the_estimate_is_certified_again_by_continuat
         (st, v), *_ = by_reason['recertified']
         assert st.level == DiagnosticStatus.WARN and v['stamp_ns'] == str(81 * 1_000_000)
         assert v['estimate'] == 'published' and '61.0 ms before' in st.message
+    finally:
+        probe.close()
+
+
+def test_after_a_gap_a_pose_beyond_the_motion_bound_is_still_withheld(
+    observer, rclpy_context, spin
+):
+    """Samples stop for 50 ms, then come back with the lengths of a pose 8 mm away: a true
+    solution, which the continuation reaches, but 4 mm is all the platform can move in 50 ms
+    (0.08 m/s): not the platform's pose, withheld with an ERROR, and the next consistent sample
+    after it is certified again."""
+    probe = Probe(rclpy_context)
+    try:
+        _wait_matched(probe, spin, observer)
+        g = PRESET.geometry
+        p0 = g.home_position + np.array([0.002, 0.0, 0.0])
+        far = g.home_position + np.array([0.010, 0.0, 0.0])
+        samples = [(k, p0) for k in range(10)] + [(60, far), (61, p0)]
+        for k, p in samples:
+            stamp = (k + 1) * 1_000_000
+            probe.pub.publish(
+                cv.joint_state(stamp, leg_lengths(g, p, np.eye(3)), np.zeros(6), np.zeros(6))
+            )
+
+            def answered(s=stamp):
+                return s in probe.poses or any(
+                    cv.status_values(st).get('stamp_ns') == str(s) for st in probe.statuses
+                )
+
+            assert spin(probe.executor, answered, timeout=10), k
+        observer.assert_alive()
+        assert 61_000_000 not in probe.poses  # the far pose: withheld
+        (st,) = [s for s in probe.statuses if cv.status_values(s).get('stamp_ns') == '61000000']
+        assert (
+            st.level == DiagnosticStatus.ERROR and cv.status_values(st)['reason'] == 'uncertified'
+        )
+        p_est, _ = cv.pose_from_msg(probe.poses[62_000_000].pose)  # back where it was
+        assert np.abs(p_est - p0).max() < 1e-9
     finally:
         probe.close()

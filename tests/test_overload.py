@@ -74,25 +74,43 @@ def _check_degraded_not_collapsed(graph, tmp_path, name, log, timeout=180.0):
     return summary, out
 
 
+STARVED = 0.1
+"""A run whose plant thread the host did not run (VM stalls: ``stall_time_s``) for more than this
+share of it measures the host, not the graph: the overload test runs again, once."""
+
+
 def test_five_kilohertz_composed_degrades_and_keeps_tracking(graph, tmp_path):
     """5 kHz is several times what one core gives the composed graph (the plant alone takes
     about half of each 200 µs tick): the controller answers every few ticks, the plant holds
-    the last force in between."""
-    log = _start(
-        graph,
-        tmp_path,
-        'rt5k',
-        5000,
-        5.0,
-        # RK4's 4 dynamics evaluations a tick (~60 µs of the 200 µs here) would make the
-        # simulated plant, not the controller, the overload. Semi-implicit Euler (one) at
-        # dt = 0.2 ms drifts ~10 µm over 17 mm of free motion in 0.3 s (RK4: < 0.1 µm): first
-        # order, and 100x finer than this test's 1 mm.
-        sets=('plant:plant.integrator=semi_implicit_euler',),
-    )
-    summary, _ = _check_degraded_not_collapsed(graph, tmp_path, 'rt5k', log)
+    the last force in between (and paces its measurements: one in flight)."""
+    starved = []
+    for attempt in range(2):
+        name = f'rt5k{attempt}'
+        log = _start(
+            graph,
+            tmp_path,
+            name,
+            5000,
+            5.0,
+            # RK4's 4 dynamics evaluations a tick (~60 µs of the 200 µs here) would make the
+            # simulated plant, not the controller, the overload. Semi-implicit Euler (one) at
+            # dt = 0.2 ms drifts ~10 µm over 17 mm of free motion in 0.3 s (RK4: < 0.1 µm):
+            # first order, and 100x finer than this test's 1 mm.
+            sets=('plant:plant.integrator=semi_implicit_euler',),
+        )
+        assert graph.wait(180.0) == 0, graph.processes.output(name)[-4000:]
+        summary = json.loads(_summary(tmp_path, name).read_text())
+        if summary['stall_time_s'] <= STARVED * summary['sim_time_s']:
+            break
+        starved.append(summary)  # the host, not the graph: once more
+    else:
+        pytest.fail(
+            f'the host stalled the plant for more than {STARVED:.0%} of both runs: {starved}'
+        )
+    summary, _ = _check_degraded_not_collapsed(graph, tmp_path, name, log)
     assert summary['misses'] > 0.5 * summary['ticks'], summary  # it was overloaded
     assert summary['answered'] > 0.05 * summary['ticks'], summary  # and kept answering
+    assert summary['paced'] > 0, summary  # the plant held measurements back
 
 
 def _hog(n: int) -> list[subprocess.Popen]:

@@ -531,6 +531,13 @@ class DirectKinematics:
         self._impl.set_estimate(p, R)
         self._impl.set_certified(p, R, False)
 
+    def restore_certified(self, position, rotation) -> None:
+        """Make a pose certified earlier the estimate and the certified pose again (a caller
+        undoing a ``start`` whose result it rejects)."""
+        p, R = _check_position(position, 'position'), _check_rotation(rotation, 'rotation')
+        self._impl.set_estimate(p, R)
+        self._impl.set_certified(p, R, True)
+
     @property
     def certificate_length(self) -> float:
         """s, m/rad: the uniqueness ball and the tracking test use the metric (δp, s δθ)."""

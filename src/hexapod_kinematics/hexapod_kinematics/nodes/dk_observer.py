@@ -33,7 +33,9 @@ ambiguous. So a refusal after a gap, when at least half of the samples expected 
 certified one never came (``timing.rate``) and that one is at most ``observer.recertify_gap``
 (1 s) old, is certified again by continuation from the last certified pose along the straight
 path in leg space to the new lengths (``DirectKinematics.start``, each step certified by its own
-uniqueness ball): the start assumption again (the platform did not cross a singularity in the
+uniqueness ball; at most ``RECERTIFY_STEPS``), provided the pose it reaches is within the
+motion bound of the last certified one (else the continuation followed another branch than the
+platform can have): the start assumption again (the platform did not cross a singularity in the
 gap, which the guard's singularity margin keeps it from), published with a WARN status (reason
 ``recertified``). Refusals while the samples keep coming (an estimate near a singularity, a jump:
 what the certificate is for) and after a longer loss (``observer/reset``) are withheld.
@@ -80,7 +82,11 @@ from hexapod_kinematics.ros.params import (
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
 from hexapod_kinematics.ros.sources import SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
+from hexapod_kinematics.rotations import rotation_angle_between
 from hexapod_kinematics.stamps import AHEAD, OLD, REBASED, StampStream
+
+RECERTIFY_STEPS = 16
+"""The most continuation steps a re-certification takes (~1.3 ms each, on the loop's thread)."""
 
 
 class DirectKinematicsObserver(Node):
@@ -364,11 +370,25 @@ class DirectKinematicsObserver(Node):
         refused)."""
         if not self._recertifiable(stamp):
             return ''
-        since_ms = (stamp - int(self._last[1])) * 1e-6
-        start = self.solver.start(lengths, max_steps=64)
+        since = (stamp - int(self._last[1])) * 1e-9
+        since_ms = since * 1e3
+        p_cert, R_cert, _ = self.solver.certified_pose
+        start = self.solver.start(lengths, max_steps=RECERTIFY_STEPS)
         if not start.certified:
             self.log('warning', f'no certified continuation from the pose certified '
                      f'{since_ms:.1f} ms before ({start.reason}): refused')  # fmt: skip
+            return ''
+        # The pose it reached must be one the platform can have reached meanwhile (the motion
+        # bound): else the continuation followed another branch than the platform did.
+        p, R = self.solver.estimate
+        v, w = self.solver.settings['translation_speed'], self.solver.settings['angular_speed']
+        moved = np.abs(p - p_cert)
+        turned = rotation_angle_between(R, R_cert)
+        if np.any(moved > v * since + 1e-9) or turned > w * since + 1e-9:
+            self.solver.restore_certified(p_cert, R_cert)
+            self.log('warning', f'the continuation reached a pose {moved.max() * 1e3:.3f} mm / '
+                     f'{turned * 1e3:.3f} mrad from the one certified {since_ms:.1f} ms before, '
+                     'farther than the motion bound: refused')  # fmt: skip
             return ''
         self.solver.solve_into(lengths)  # the outputs (radius, mode sign) of the result
         return (

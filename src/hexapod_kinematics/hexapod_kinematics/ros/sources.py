@@ -177,10 +177,19 @@ class RclTaker:
             self._fini(self._buf_ref)
 
 
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+"""What rmw lists as the node of an endpoint whose participant's node info has not been
+discovered yet (a node that has just started: its writer is matched before its name is known)."""
+
+
 def publishers_by_gid(node: Node, topic: str) -> dict[bytes, str]:
-    """{GID: node FQN} of the publishers the graph lists on ``topic`` (fully qualified)."""
+    """{GID: node FQN} of the publishers the graph lists on ``topic`` (fully qualified), leaving
+    out those whose node is not known yet (asked again later: a name cached as unknown would
+    never match the restart of a known node)."""
     out = {}
     for info in node.get_publishers_info_by_topic(topic):
+        if UNKNOWN_NODE in info.node_name:
+            continue
         ns = info.node_namespace.rstrip('/')
         out[bytes(info.endpoint_gid)[:GID_SIZE]] = f'{ns}/{info.node_name}'
     return out
