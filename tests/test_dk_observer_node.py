@@ -85,6 +85,19 @@ def observer(node_processes):
     return node_processes
 
 
+def _measure(probe, spin, stamp: int, rho) -> bool:
+    """Publish one measurement (lengths ``rho``, at rest) and spin until the observer answered
+    it, with a pose or a status of that stamp."""
+    probe.pub.publish(cv.joint_state(stamp, rho, np.zeros(6), np.zeros(6)))
+
+    def answered():
+        return stamp in probe.poses or any(
+            cv.status_values(st).get('stamp_ns') == str(stamp) for st in probe.statuses
+        )
+
+    return spin(probe.executor, answered, timeout=10)
+
+
 def _wait_matched(probe, spin, node_processes):
     ok = spin(
         probe.executor,
@@ -331,14 +344,7 @@ def test_the_certificate_withholds_what_could_be_another_assembly_mode(
         for k, r in enumerate(rho):
             stamp = (k + 1) * 1_000_000
             stamps.append(stamp)
-            probe.pub.publish(cv.joint_state(stamp, r, np.zeros(6), np.zeros(6)))
-
-            def answered(s=stamp):
-                return s in probe.poses or any(
-                    cv.status_values(st).get('stamp_ns') == str(s) for st in probe.statuses
-                )
-
-            assert spin(probe.executor, answered, timeout=10), k
+            assert _measure(probe, spin, stamp, r), k
         node_processes.assert_alive()
         refused = {}
         for st in probe.statuses:
@@ -379,14 +385,7 @@ def test_after_a_long_loss_observer_reset_certifies_from_the_home_pose(
         rho = leg_lengths(g, p, np.eye(3))
 
         def send(stamp):
-            probe.pub.publish(cv.joint_state(stamp, rho, np.zeros(6), np.zeros(6)))
-
-            def answered():
-                return stamp in probe.poses or any(
-                    cv.status_values(st).get('stamp_ns') == str(stamp) for st in probe.statuses
-                )
-
-            assert spin(probe.executor, answered, timeout=10), stamp
+            assert _measure(probe, spin, stamp, rho), stamp
 
         send(1_000_000)
         assert 1_000_000 in probe.poses  # the start, from home
@@ -425,14 +424,7 @@ def test_after_a_gap_in_the_samples_the_estimate_is_certified_again_by_continuat
             stamp = (k + 1) * 1_000_000
             p, R = moving_pose(0.5 * k * DT)
             rho = leg_lengths(g, p, R)
-            probe.pub.publish(cv.joint_state(stamp, rho, np.zeros(6), np.zeros(6)))
-
-            def answered(s=stamp):
-                return s in probe.poses or any(
-                    cv.status_values(st).get('stamp_ns') == str(s) for st in probe.statuses
-                )
-
-            assert spin(probe.executor, answered, timeout=10), k
+            assert _measure(probe, spin, stamp, rho), k
         observer.assert_alive()
         for k in ticks:  # every sample answered with its true pose
             msg = probe.poses[(k + 1) * 1_000_000]
@@ -467,16 +459,7 @@ def test_after_a_gap_a_pose_beyond_the_motion_bound_is_still_withheld(
         samples = [(k, p0) for k in range(10)] + [(60, far), (61, p0)]
         for k, p in samples:
             stamp = (k + 1) * 1_000_000
-            probe.pub.publish(
-                cv.joint_state(stamp, leg_lengths(g, p, np.eye(3)), np.zeros(6), np.zeros(6))
-            )
-
-            def answered(s=stamp):
-                return s in probe.poses or any(
-                    cv.status_values(st).get('stamp_ns') == str(s) for st in probe.statuses
-                )
-
-            assert spin(probe.executor, answered, timeout=10), k
+            assert _measure(probe, spin, stamp, leg_lengths(g, p, np.eye(3))), k
         observer.assert_alive()
         assert 61_000_000 not in probe.poses  # the far pose: withheld
         (st,) = [s for s in probe.statuses if cv.status_values(s).get('stamp_ns') == '61000000']
