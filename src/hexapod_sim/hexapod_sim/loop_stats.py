@@ -94,7 +94,7 @@ class LoopStats:
 
     def answer(self, k: int, wall_ns: int) -> bool:
         """The command for tick k arrived at ``wall_ns``; True if it is the first for k."""
-        if k < len(self.answered) and self.answered[k] == 0:
+        if 0 <= k < len(self.answered) and self.answered[k] == 0:
             self.answered[k] = wall_ns
             return True
         return False

@@ -232,3 +232,16 @@ def test_a_bad_timing_config_names_the_field():
         TimingConfig(mode='lock_step', period_ns=P)
     with pytest.raises(ValueError, match='period_ns'):
         TimingConfig(mode='lockstep', period_ns=0)
+
+
+def test_an_answer_for_a_tick_before_the_first_is_ignored():
+    """A negative tick (a rogue command stamped before 0) used to index the statistics from the
+    end (IndexError in the plant's loop, found by the fuzzer); it is not an answer."""
+    from hexapod_sim.loop_stats import LoopStats
+
+    stats = LoopStats(1_000_000)
+    for k in range(3):
+        stats.tick(k, k, k)
+    assert not stats.answer(-2, 5) and not stats.answer(-10, 5)
+    assert stats.answered == [0, 0, 0]
+    assert stats.answer(1, 7) and stats.answered == [0, 7, 0]

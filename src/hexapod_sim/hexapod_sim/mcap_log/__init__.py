@@ -52,7 +52,7 @@ from hexapod_sim.mcap_log.rosbag2 import (
     qos_profiles_from_yaml,
     qos_profiles_to_yaml,
 )
-from hexapod_sim.mcap_log.stamps import cdr_stamp_ns, starts_with_stamp
+from hexapod_sim.mcap_log.stamps import cdr_stamp_ns, publish_time_ns, starts_with_stamp
 from hexapod_sim.mcap_log.writer import LIBRARY, LogWriter, default_log_path
 
 __all__ = [
@@ -68,6 +68,7 @@ __all__ = [
     'cdr_stamp_ns',
     'decoded_messages',
     'default_log_path',
+    'publish_time_ns',
     'qos_profile',
     'qos_profiles_from_yaml',
     'qos_profiles_to_yaml',

@@ -40,7 +40,7 @@ from typing import Any
 
 from hexapod_sim import msgdefs
 from hexapod_sim.mcap_log.errors import LogError
-from hexapod_sim.mcap_log.stamps import cdr_stamp_ns, starts_with_stamp
+from hexapod_sim.mcap_log.stamps import publish_time_ns, starts_with_stamp
 from hexapod_sim.mcap_log.writer import LogWriter
 
 _CHANNEL = struct.Struct('<cHI')
@@ -313,7 +313,7 @@ def serve(stream, writer: LogWriter) -> bool:
             if data is None:
                 return False
             if publish_time == DERIVE:
-                publish_time = cdr_stamp_ns(data) if stamped[cid] else log_time
+                publish_time = publish_time_ns(data, log_time) if stamped[cid] else log_time
             writer.write(ids[cid], log_time, data, publish_time)
         elif kind == b'C':
             raw = _read_exact(stream, _CHANNEL.size - 1)

@@ -130,6 +130,7 @@ class PlantNode(Node):
         self._measured = None  # (lengths, rates, forces) of the tick being published
         self._next_drain = 0  # wall ns of the recorder's next drain
         self._closed = False
+        self.recording_error = ''
 
         self.clock_bytes = cdr.ClockEncoder()
         self.js_bytes = cdr.JointStateEncoder(LEG_NAMES)
@@ -257,12 +258,26 @@ class PlantNode(Node):
         they wait in their ``RECORD_DEPTH`` queues) and rescan the graph twice a second."""
         rec = self.recorder
         if rec is not None:
-            now = pc()
-            if now >= self._next_drain:
-                self._next_drain = now + RECORD_DRAIN_NS
-                rec.drain()
-                rec.maintain(now)
-            rec.writer.flush_if_due()
+            try:
+                now = pc()
+                if now >= self._next_drain:
+                    self._next_drain = now + RECORD_DRAIN_NS
+                    rec.drain()
+                    rec.maintain(now)
+                rec.writer.flush_if_due()
+            except Exception as exc:  # the log is lost, the machine is not: keep the loop
+                self._recording_failed(exc)
+
+    def _recording_failed(self, exc: Exception) -> None:
+        """Recording broke (its writer process died, the disk filled): say so, stop recording,
+        keep controlling. A logger must never stop the machine it records."""
+        rec, self.recorder = self.recorder, None
+        self.recording_error = f'{type(exc).__name__}: {exc}'
+        self.get_logger().error(f'recording stopped, the loop goes on: {self.recording_error}')
+        try:
+            rec.close()
+        except Exception as close_exc:
+            self.get_logger().error(f'finishing the log: {close_exc!r}')
 
     def periodic(self) -> None:
         t_ns = self.sim_time_ns
@@ -309,7 +324,10 @@ class PlantNode(Node):
         data = serialize_message(msg)
         publisher.publish(data)
         if self.recorder is not None:
-            self.recorder.record_own(publisher, data=data)
+            try:
+                self.recorder.record_own(publisher, data=data)
+            except Exception as exc:
+                self._recording_failed(exc)
 
     def _fault(self, reason: str) -> None:
         self.fault = reason
@@ -346,6 +364,9 @@ class PlantNode(Node):
             return
         if k > self.k_pub:
             self._reject(f'command for tick {k} from the future (last published {self.k_pub})')
+            return
+        if k < 0:  # (a negative stamp indexed the tick statistics from the end: a crash)
+            self._reject(f'command stamp {stamp} ns is before the first tick')
             return
         if k > self.command_tick:
             self.command[:] = effort
@@ -438,6 +459,7 @@ class PlantNode(Node):
                 'closure_error': self.sim.closure_error(),
                 'rejected_commands': self.rejected,
                 'last_rejection': self.last_rejection,
+                'recording_error': self.recording_error,
                 **self.realtime.as_values(),
             },
         )
@@ -483,8 +505,11 @@ class PlantNode(Node):
                     stalls=np.asarray(self.stats.stalls),
                 )
         if self.recorder is not None:
-            self.recorder.close()
-            self.get_logger().info(f'log finalised: {self.log_path}')
+            try:
+                self.recorder.close()
+                self.get_logger().info(f'log finalised: {self.log_path}')
+            except Exception as exc:
+                self.get_logger().error(f'finishing the log {self.log_path}: {exc!r}')
         if self.recorder_node is not None:
             try:
                 self.recorder_node.destroy_node()

@@ -51,7 +51,7 @@ from hexapod_sim.mcap_log import (
     DURATION_INFINITE_NS,
     LogMessage,
     LogWriter,
-    cdr_stamp_ns,
+    publish_time_ns,
     qos_profile,
     starts_with_stamp,
 )
@@ -368,7 +368,7 @@ class TopicRecorder:
                 if taken is None:
                     break
                 data = taken[0]
-                write(cid, now, data, cdr_stamp_ns(data) if stamped else now)
+                write(cid, now, data, publish_time_ns(data, now) if stamped else now)
                 n += 1
         return n
 
@@ -404,7 +404,8 @@ class TopicRecorder:
         write(cid, t, data, t)
 
     def _on_stamped(self, write, cid: int, data: bytes) -> None:
-        write(cid, self._now(), data, cdr_stamp_ns(data))
+        t = self._now()
+        write(cid, t, data, publish_time_ns(data, t))
 
     def record_own(
         self,
@@ -434,7 +435,7 @@ class TopicRecorder:
         if not isinstance(data, bytes):
             data = serialize_message(data)
         t = self._now() if log_time_ns is None else log_time_ns
-        self.writer.write(cid, t, data, cdr_stamp_ns(data) if stamped else t)
+        self.writer.write(cid, t, data, publish_time_ns(data, t) if stamped else t)
 
     def add_own(
         self, topic: str | Publisher, msg_class: type | None = None, qos: QoSProfile | None = None
@@ -474,7 +475,7 @@ class TopicRecorder:
 
     def _tapped(self, cid: int, stamped: bool, data: bytes) -> None:
         t = self._now()
-        self.writer.write(cid, t, data, cdr_stamp_ns(data) if stamped else t)
+        self.writer.write(cid, t, data, publish_time_ns(data, t) if stamped else t)
 
     def _tapped_derived(self, cid: int, _stamped: bool, data: bytes) -> None:
         self.writer.write(cid, self._now(), data)  # the writer reads the header stamp
