@@ -374,3 +374,27 @@ def test_respawned_nodes_rejoin_the_running_loop_and_the_platform_holds_meanwhil
     truth = _messages(log, '/hexapod/platform/pose_truth')
     p_end = cv.pose_from_msg(truth[-1].pose)[0]
     np.testing.assert_allclose(p_end, T2, atol=0.2e-3)
+
+
+# --- one clock for the graph (row 13) ----------------------------------------------------------
+
+
+def test_a_plant_at_another_rate_than_the_loop_refuses_to_start(graph):
+    """``--set plant:timing.rate=500`` with the other nodes at 1000 Hz (split layout: the plant
+    reads the stack's parameters over DDS): the plant names the nodes and the fix and exits 2,
+    bringup stops the graph and exits 2; nothing ran."""
+    log = graph.start(layout='split', duration=5.0, sets=('plant:timing.rate=500',))
+    rc = graph.wait(timeout=120)
+    out = graph.processes.output(graph.current_name)
+    assert rc == 2, out[-3000:]
+    assert re.search(
+        r'configuration error: timing\.rate: plant ticks at 500 Hz but controller, guard, '
+        r"trajectory at 1000 Hz: .* \(bringup --set '\*:timing\.rate=500'\)",
+        out,
+    ), out[-3000:]
+    assert 'plant exited with code 2 (a configuration error' in out
+    assert 'loop closed' not in out
+    assert not NOISE.search(out), out[-3000:]
+    if log.exists():  # a log with no run in it, still finalised
+        _read_finalised(log)
+

@@ -33,6 +33,8 @@ def describe_exit(code: int) -> str:
             return f'killed by {signal.Signals(-code).name}'
         except ValueError:
             return f'killed by signal {-code}'
+    if code == 2:
+        return 'exited with code 2 (a configuration error, named above)'
     return f'exited with code {code}'
 
 
@@ -74,10 +76,9 @@ class Supervisor:
         if name in self.clock_processes:
             if code == 0:
                 return Decision(END, f'{name} ended: stopping the graph', 0)
+            why = " (it is the graph's clock: never respawned)" if self.respawn else ''
             return Decision(
-                STOP,
-                f"{name} {how}: it is the graph's clock, so it is not respawned; stopping it",
-                code if code > 0 else 1,
+                STOP, f'{name} {how}; stopping the graph{why}', code if code > 0 else 1
             )
         done = self.respawns.get(name, 0)
         if not self.respawn:

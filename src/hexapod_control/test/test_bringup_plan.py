@@ -74,7 +74,8 @@ def test_the_clock_is_never_respawned_and_its_normal_end_ends_the_graph():
     s = Supervisor({'plant'}, respawn=True)
     assert s.exited('plant', 0, 1.0).action == END
     d = s.exited('plant', -9, 1.0)
-    assert d.action == STOP and d.code == 1 and "graph's clock" in d.message
-    assert s.exited('plant', 2, 1.0).code == 2  # a configuration error keeps its code
+    assert d.action == STOP and d.code == 1 and "graph's clock: never respawned" in d.message
+    d = s.exited('plant', 2, 1.0)  # a configuration error keeps its code
+    assert d.code == 2 and 'configuration error' in d.message
     with pytest.raises(ValueError):
         Supervisor({'plant'}, max_respawns=-1)

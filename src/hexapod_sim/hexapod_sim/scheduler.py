@@ -102,7 +102,8 @@ class TickIO(Protocol):
         """Periodic work (diagnostics)."""
 
     def recorder_ready(self, waited_ns: int) -> bool:
-        """True once the recorder (if any) records every topic; ``waited_ns`` since the start."""
+        """True once the graph may start: the recorder (if any) records every topic, the loop
+        nodes' timing is checked; ``waited_ns`` since the start."""
 
     def started(self, waited: bool) -> None:
         """The loop is closed (``waited``: False if it started on the start timeout)."""

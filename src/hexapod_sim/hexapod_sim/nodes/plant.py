@@ -64,6 +64,7 @@ from hexapod_kinematics.ros.params import (
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
 from hexapod_kinematics.ros.tap import LoopPublisher, loop_publishers
+from hexapod_kinematics.ros.timing_check import TimingCheck
 from hexapod_sim.plant import PlantSimulator
 from hexapod_sim.ros.markers import MarkerBuilder
 from hexapod_sim.ros.plant_params import (
@@ -111,6 +112,9 @@ class PlantNode(Node):
         self.sim = PlantSimulator(machine, config)
         self.sim.reset(p0, R0)
         self.scheduler = TickScheduler(self.timing, self)
+        self.timing_check = TimingCheck(
+            self, 1e9 / self.period_ns, self.mode, exclude=(f'{self.get_name()}_recorder',)
+        )
         self.stats = self.scheduler.stats
 
         self._window_first = 0
@@ -286,9 +290,13 @@ class PlantNode(Node):
             self._send(self.diag_pub, cv.diagnostic_array(t_ns, [self._status(t_ns)]))
 
     def recorder_ready(self, waited_ns: int) -> bool:
-        """With recording on, the loop starts only once the recorder has subscribed to every
-        topic that has a publisher and each subscription is matched, so the log starts
-        complete."""
+        """The loop starts once every loop node is known to tick at the plant's rate and mode
+        (``TimingCheck``, after the first answer to tick 0: the loop's nodes are all up then;
+        a mismatch is a ConfigError, exit 2) and, with recording on, once the recorder has
+        subscribed to every topic that has a publisher and each subscription is matched, so the
+        log starts complete."""
+        if not self.scheduler.handshake_answer_ns or not self.timing_check.update():
+            return False
         if self.recorder is None:
             return True
         new, unmatched = self.recorder.discover(), self.recorder.unmatched()
