@@ -8,6 +8,11 @@
   started again and rejoins the running loop, the platform held meanwhile (the plant brakes within
   ``plant.command_timeout`` of the controller's last command; the controller holds while the
   observer is gone), and the platform tracks a command afterwards.
+- One clock (row 13): a plant at another ``timing.rate`` than the loop refuses to start (exit 2,
+  the nodes and the fix named).
+- Bounded work per command (row 8) and waypoints checked by name (row 12): 100,000 and 10,000
+  point trajectories, bad velocities and a 1e300 position, composed in lockstep: each answered,
+  no tick missed, no brake, no hold.
 """
 
 from __future__ import annotations
@@ -398,3 +403,140 @@ def test_a_plant_at_another_rate_than_the_loop_refuses_to_start(graph):
     if log.exists():  # a log with no run in it, still finalised
         _read_finalised(log)
 
+
+# --- bounded work per command (row 8) and bad waypoints named (row 12) -------------------------
+
+
+def _points(n: int, dt: float, amplitude: float = 0.002):
+    """n waypoints dt apart: x = amplitude sin^2(pi t / T) about home, at rest at both ends."""
+    T = n * dt
+    t = np.arange(1, n + 1) * dt
+    p = np.tile(HOME, (n, 1))
+    p[:, 0] += amplitude * np.sin(np.pi * t / T) ** 2
+    p[-1] = HOME
+    return t, p
+
+
+def _trajectory(times, positions, velocities=None) -> MultiDOFJointTrajectory:
+    from geometry_msgs.msg import Twist
+    from trajectory_msgs.msg import MultiDOFJointTrajectoryPoint
+
+    msg = MultiDOFJointTrajectory()
+    msg.header.frame_id = cv.BASE_FRAME
+    msg.joint_names = [cv.PLATFORM_JOINT]
+    eye = np.eye(3)
+    for i, (t, p) in enumerate(zip(times, positions, strict=True)):
+        pt = MultiDOFJointTrajectoryPoint()
+        pt.transforms = [cv.transform_to_msg(p, eye)]
+        pt.velocities = [Twist() for _ in range((velocities or {}).get(i, 0))]
+        pt.time_from_start = cv.ns_to_duration(round(t * 1e9))
+        msg.points.append(pt)
+    return msg
+
+
+def _tiled_cdr(n: int) -> bytes:
+    """The CDR bytes of an n-point trajectory (1 ms apart, all at home), built by tiling a
+    serialised point: a 100,000-point message in milliseconds instead of seconds. (The first
+    point's doubles may sit 4 bytes earlier than the others': alignment counts from the start.)"""
+    from rclpy.serialization import serialize_message
+
+    zero = serialize_message(_trajectory([], []))
+    one = serialize_message(_trajectory([1e-3], [HOME]))
+    two = serialize_message(_trajectory([1e-3, 2e-3], [HOME, HOME]))
+    stride = len(two) - len(one)  # the second point, and every one after it
+    assert stride % 8 == 0
+    body = np.tile(np.frombuffer(two[len(one) :], np.uint8), n - 1).reshape(n - 1, stride)
+    ms = np.arange(2, n + 1, dtype=np.int64)
+    stamp = np.zeros((n - 1, 2), np.uint32)
+    stamp[:, 0], stamp[:, 1] = ms // 1000, (ms % 1000) * 1_000_000
+    body[:, stride - 8 :] = stamp.view(np.uint8).reshape(n - 1, 8)
+    count = np.uint32(n).tobytes()
+    return zero[:-4] + count + one[len(zero) :] + body.tobytes()
+
+
+def test_a_command_of_any_size_is_answered_without_stalling_the_loop(graph, rclpy_context):
+    """Composed layout (every node on one thread), lockstep: a tick whose answer takes longer
+    than timing.lockstep_timeout (0.5 s) is a deadline miss, so a stall shows whatever the load
+    of the machine (realtime at 500 Hz, the issue's setting, also holds and brakes when the VM
+    is just busy). A 100,000-point trajectory is refused by its size at once; a 10,000-point one
+    (10 s of motion, 1 ms apart) is planned and validated by the trajectory node's planner
+    process and accepted (it stalled the loop 0.67 s before, rejected; accepted, planning it
+    takes ~10 s), then halted; waypoints with two twists, with velocities on one point only, a
+    1e300 position as a pose and as a waypoint are refused naming the field, never with a
+    planner error (row 12). Throughout: no deadline miss, no brake, no hold; then a pose is
+    tracked."""
+    from rclpy.serialization import deserialize_message
+    from std_srvs.srv import Trigger as Halt
+
+    trace = graph.tmp_path / 'trace.npz'
+    summary = graph.tmp_path / 'summary.json'
+    graph.start(
+        layout='composed',
+        duration=600.0,
+        sets=(f'plant:plant.trace_path={trace}', f'plant:plant.summary_path={summary}'),
+    )
+    huge = _tiled_cdr(100_000)
+    big = _trajectory(*_points(10_000, 1e-3))
+    check = deserialize_message(_tiled_cdr(3), MultiDOFJointTrajectory)
+    assert [cv.duration_to_ns(q.time_from_start) for q in check.points] == [1e6, 2e6, 3e6]
+    client = Client(rclpy_context)
+    raw = client.node.create_publisher(MultiDOFJointTrajectory, 'platform/trajectory', COMMAND_QOS)
+    halt = client.node.create_client(Halt, 'trajectory/halt')
+
+    def answered(n):
+        return client.spin(lambda: len(client.statuses) >= n, 120)
+
+    try:
+        assert client.wait_running(), 'the loop did not start'
+        t_begin = client.sim
+        raw.publish(huge)
+        assert answered(1), client.kinds()
+        assert client.statuses[-1].message == (
+            'rejected: waypoints: 100000 waypoints > max_waypoints 20000'
+        )
+        t, p = _points(5, 0.2)
+        bad = [
+            (_trajectory(t, p, velocities={2: 2}), 'point 2: velocities: 2 twists'),
+            (_trajectory(t, p, velocities={4: 1}), 'velocities given on 1 of 5 points (4)'),
+            (_trajectory([1.0], [np.array([1e300, 0.0, 0.5])]), 'waypoint 0: position: '),
+        ]
+        for i, (msg, _) in enumerate(bad):  # one at a time: a newer command supersedes
+            client.traj_pub.publish(msg)
+            assert answered(2 + i), client.kinds()
+        client.pose_pub.publish(cv.pose_stamped(np.array([0.0, 0.0, 1e300]), np.eye(3), 0))
+        assert answered(5), client.kinds()
+        got = [s.message for s in client.statuses[1:5]]
+        for (_, why), message in zip(bad, got, strict=False):
+            assert why in message, (why, got)
+        assert 'position: [0.0, 0.0, 1e+300] m is 1e+300 m from the base origin' in got[3], got
+        assert not any('planner' in m or 'ruckig' in m for m in got), got
+        client.traj_pub.publish(big)
+        assert answered(6), client.kinds()
+        assert client.kinds()[-1] == 'accepted', client.statuses[-1].message
+        assert halt.wait_for_service(timeout_sec=10)
+        future = halt.call_async(Halt.Request())
+        assert client.spin(future.done, 30) and future.result().success, future.result()
+        assert client.spin(lambda: client.kinds().count('done') >= 1, 30), client.kinds()
+        t_end = client.sim
+        target = HOME + np.array([0.0, 0.003, 0.002])
+        assert client.move(target) and client.at(target, 50e-6), client.kinds()
+        holds = [s for s in client.controller if cv.status_values(s).get('mode') == 'hold']
+        assert not holds, holds[0].message
+        assert all(v.get('brake') == 'False' for _, v in client.plant), client.plant[-1]
+        graph.processes.assert_alive()
+    finally:
+        client.close()
+    proc = graph.current
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 0, graph.processes.output(graph.current_name)[-3000:]
+    import json
+
+    loop = json.loads(summary.read_text())
+    assert loop['misses'] == 0 and loop['brake_engagements'] == 0, loop
+    ticks = np.load(trace)
+    published = ticks['published'].astype(np.int64)
+    window = published[t_begin // 1_000_000 : t_end // 1_000_000]
+    gaps = np.diff(window[window > 0])
+    assert gaps.size > 1000
+    p50, p99, top = np.median(gaps) * 1e-6, np.percentile(gaps, 99) * 1e-6, gaps.max() * 1e-6
+    print(f'tick gaps while the commands came: p50 {p50:.2f} ms, p99 {p99:.2f}, max {top:.1f}')

@@ -333,6 +333,8 @@ class TrajectoryGenerator:
     max_duration : float, s. Longest accepted motion and largest waypoint time_from_start.
     max_waypoints : int. Most waypoints in one command.
     start_time : float, s. The time line starts here (commands/updates before it are rejected).
+    reach : float or None, m. A position farther than this from the base origin is rejected
+        before planning (``HexapodGeometry.reach``: no leg reaches it); None: no such check.
     """
 
     def __init__(
@@ -346,6 +348,7 @@ class TrajectoryGenerator:
         max_duration: float = 600.0,
         max_waypoints: int = 10_000,
         start_time: float = 0.0,
+        reach: float | None = None,
     ) -> None:
         if not isinstance(limits, TrajectoryLimits):
             raise TrajectoryInputError('limits: must be a TrajectoryLimits')
@@ -357,6 +360,8 @@ class TrajectoryGenerator:
             raise TrajectoryInputError(f'max_waypoints: must be >= 1, got {max_waypoints}')
         if not math.isfinite(start_time) or start_time < 0.0:
             raise TrajectoryInputError(f'start_time: must be finite and >= 0, got {start_time}')
+        if reach is not None and not (math.isfinite(reach) and reach > 0.0):
+            raise TrajectoryInputError(f'reach: must be finite and > 0 (or None), got {reach}')
         try:
             p0 = _finite_vector(initial_position, 3, 'initial_position')
             R0 = rotation_from(initial_rotation, 'initial_rotation')
@@ -367,6 +372,7 @@ class TrajectoryGenerator:
         self.validator = validator
         self.max_duration = float(max_duration)
         self.max_waypoints = int(max_waypoints)
+        self.reach = None if reach is None else float(reach)
         # Ruckig: one planner and one input block, reused for every plan.
         self._otg = ruckig.Ruckig(6, self.dt) if self.dt is not None else ruckig.Ruckig(6)
         self._inp = ruckig.InputParameter(6)
@@ -513,25 +519,42 @@ class TrajectoryGenerator:
         """Decelerate to rest within the acceleration and jerk limits, from the state at ``t``."""
         return self._run('halt', t, False, self._plan_halt, validate=False)
 
-    def _run(self, kind: str, t: Any, dry_run: bool, plan, validate: bool = True):
-        if not dry_run:
-            self._command_id += 1
-        cid = self._command_id if not dry_run else -1
-        path = None
-        verdict = None
+    def start_state(self, t: float) -> PathSample:
+        """The state a command issued at ``t`` s plans from (the reference at ``t``)."""
+        return self._base_state(float(t))
+
+    def plan(self, kind: str, start: PathSample, command, validate: bool = True) -> CommandResult:
+        """Plan (and validate) a command from the state ``start``, changing nothing: what a
+        planner process does for a node (``command_planned`` then installs the path where the
+        reference is in that state). ``kind``: 'pose' with command (position, orientation),
+        or 'waypoints' with the waypoint list. Never raises; ``command_id`` is -1."""
         try:
-            try:
-                t = float(t)
-            except (TypeError, ValueError):
-                raise CommandError(f'time: not a number: {t!r}') from None
-            if not math.isfinite(t) or t < 0.0:
-                raise CommandError(f'time: must be finite and >= 0, got {t!r} s')
-            if t < self._time:
-                raise CommandError(
-                    f'time going backwards: command at {t!r} s is before the last time seen '
-                    f'{self._time!r} s'
-                )
-            start = self._base_state(t)
+            if kind == 'pose':
+                position, orientation = command
+
+                def planner(_start):
+                    return self._plan_pose(start, position, orientation)
+            elif kind == 'waypoints':
+
+                def planner(_start):
+                    return self._plan_waypoints(start, command)
+            else:
+                raise CommandError(f'kind must be pose or waypoints, got {kind!r}')
+        except (CommandError, TypeError, ValueError) as exc:
+            return CommandResult(False, str(exc), None, 0.0)
+        return self._checked(planner, start, validate)
+
+    def record_rejection(self, t: float, kind: str, reason: str) -> CommandResult:
+        """A command rejected before the generator saw it (e.g. by a planner process): it gets
+        a command id and a 'rejected' event like any other."""
+        self._command_id += 1
+        return self._reject(float(t), self._command_id, kind, reason, None, None, False)
+
+    def _checked(self, plan, start: PathSample, validate: bool):
+        """(path, verdict) of ``plan(start)`` after the duration and validator checks, as a
+        CommandResult (accepted or with the reason; command id -1)."""
+        path = verdict = None
+        try:
             path = plan(start)
             if path.duration > self.max_duration:
                 raise CommandError(
@@ -548,17 +571,37 @@ class TrajectoryGenerator:
                 if not accepted:
                     raise CommandError(f'validator: {why or "rejected"}')
         except CommandError as exc:
-            return self._reject(t, cid, kind, str(exc), path, verdict, dry_run)
-        except Exception as exc:  # a planner bug must reject the command, never crash the node
-            return self._reject(
-                t,
-                cid,
-                kind,
-                f'internal error: {type(exc).__name__}: {exc}',
-                path,
-                verdict,
-                dry_run,
+            return CommandResult(
+                False, str(exc), path, path.duration if path else 0.0, -1, verdict
             )
+        except Exception as exc:  # a planner bug must reject the command, never crash the node
+            reason = f'internal error: {type(exc).__name__}: {exc}'
+            return CommandResult(False, reason, path, path.duration if path else 0.0, -1, verdict)
+        return CommandResult(True, '', path, path.duration, -1, verdict)
+
+    def _run(self, kind: str, t: Any, dry_run: bool, plan, validate: bool = True):
+        if not dry_run:
+            self._command_id += 1
+        cid = self._command_id if not dry_run else -1
+        try:
+            try:
+                t = float(t)
+            except (TypeError, ValueError):
+                raise CommandError(f'time: not a number: {t!r}') from None
+            if not math.isfinite(t) or t < 0.0:
+                raise CommandError(f'time: must be finite and >= 0, got {t!r} s')
+            if t < self._time:
+                raise CommandError(
+                    f'time going backwards: command at {t!r} s is before the last time seen '
+                    f'{self._time!r} s'
+                )
+            start = self._base_state(t)
+        except CommandError as exc:
+            return self._reject(t, cid, kind, str(exc), None, None, dry_run)
+        checked = self._checked(plan, start, validate)
+        path, verdict = checked.path, checked.verdict
+        if not checked.accepted:
+            return self._reject(t, cid, kind, checked.reason, path, verdict, dry_run)
         result = CommandResult(True, '', path, path.duration, cid, verdict)
         if dry_run:
             return result
@@ -628,8 +671,39 @@ class TrajectoryGenerator:
             error = f'Ruckig returned {result}'
         raise CommandError(f'planner: {error}')
 
+    def _position(self, value, field: str) -> np.ndarray:
+        p = _finite_vector(value, 3, field)
+        if self.reach is not None:
+            largest = float(np.max(np.abs(p)))  # |p| of 1e300 would overflow (and warn)
+            distance = largest if largest > self.reach else float(np.linalg.norm(p))
+            if not distance <= self.reach:
+                raise CommandError(
+                    f'{field}: {p.tolist()} m is {distance:.4g} m from the base origin, beyond '
+                    f'the reach of the legs ({self.reach:.3f} m)'
+                )
+        return p
+
+    def _rates(self, value, limits: np.ndarray, field: str, order: int) -> np.ndarray | None:
+        """A waypoint's given twist (order 1) or acceleration (order 2): the reference passes
+        the waypoint with exactly these (the rotational part as φ̇, φ̈ of the next interval,
+        which starts at φ = 0), so a component beyond its limit can never be followed."""
+        if value is None:
+            return None
+        arr = _finite_vector(value, 6, field)
+        for i in range(6):
+            if abs(arr[i]) > limits[i] * (1.0 + LIMIT_TOLERANCE):
+                unit = _UNITS[order][0 if i < 3 else 1]
+                name = 'velocity_max' if order == 1 else 'acceleration_max'
+                scale = abs(arr[i]) / limits[i]
+                raise CommandError(
+                    f'{field} {AXES[i]} is {arr[i]:.4g} {unit}, beyond {name} {AXES[i]} '
+                    f'{limits[i]:.4g} {unit}: the reference passes the waypoint with it (the '
+                    f'times would need about x{scale ** (1.0 / order):.4g})'
+                )
+        return arr
+
     def _plan_pose(self, start: PathSample, position, orientation) -> RuckigPath:
-        p = _finite_vector(position, 3, 'position')
+        p = self._position(position, 'position')
         R = rotation_from(orientation)
         phi = relative_rotation_vector(start.rotation, R)
         R_end = start.rotation if not phi.any() else R
@@ -674,13 +748,11 @@ class TrajectoryGenerator:
                     f'({previous!r} s): times must increase strictly'
                 )
             previous = tau
-            p = _finite_vector(w.position, 3, f'waypoint {i}: position')
+            p = self._position(w.position, f'waypoint {i}: position')
             R = rotation_from(w.orientation, f'waypoint {i}: orientation')
-            twist = None if w.twist is None else _finite_vector(w.twist, 6, f'waypoint {i}: twist')
-            acc = (
-                None
-                if w.acceleration is None
-                else _finite_vector(w.acceleration, 6, f'waypoint {i}: acceleration')
+            twist = self._rates(w.twist, self.limits.velocity, f'waypoint {i}: twist', 1)
+            acc = self._rates(
+                w.acceleration, self.limits.acceleration, f'waypoint {i}: acceleration', 2
             )
             parsed.append((i, tau, p, R, twist, acc))
         last = parsed[-1]

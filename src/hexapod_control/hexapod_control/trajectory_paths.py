@@ -607,3 +607,67 @@ class WaypointPath:
         omega, alpha = omega_alpha(phi, y[9:12], y[15:18])
         R = exp_rotation(phi) @ self.rotations[k]
         return _sample(y[0:3], R, y[6:9], omega, y[12:15], alpha)
+
+
+class MappedWaypointPath(WaypointPath):
+    """A ``WaypointPath`` rebuilt from its four arrays (e.g. memory-mapped files a planner
+    process wrote) for sampling only, in O(1) array work: the per-interval derivative matrix is
+    computed when ``sample`` first enters the interval (the same arithmetic as
+    ``WaypointPath``, so the same samples bit for bit), and ``segments`` / ``speed_bound`` (the
+    validator's) only on demand. A 20,000-waypoint path is ready in about a millisecond instead
+    of seconds."""
+
+    def __init__(self, knots, coefficients, positions, rotations) -> None:
+        self.knots = np.asarray(knots, dtype=float)
+        self.coefficients = np.asarray(coefficients, dtype=float)
+        self.positions = np.asarray(positions, dtype=float)
+        self.rotations = np.asarray(rotations, dtype=float)
+        self._knot_list = self.knots.tolist()
+        self._duration = float(self._knot_list[-1])
+        self._h = np.diff(self.knots).tolist()
+        self._end = at_rest(np.array(self.positions[-1]), np.array(self.rotations[-1]))
+        self._k = -1
+        self._Mk = None
+        self._full = None
+
+    def _interval(self, k: int) -> np.ndarray:
+        if k != self._k:
+            d = self.coefficients[k : k + 1]
+            h = np.array(self._h[k : k + 1])
+            M = np.zeros((18, 6))
+            M[0:6, :] = d[0]
+            M[6:12, :5] = derivative_coefficients(d, h, 1)[0]
+            M[12:18, :4] = derivative_coefficients(d, h, 2)[0]
+            self._k, self._Mk = k, M
+        return self._Mk
+
+    def _whole(self) -> WaypointPath:
+        if self._full is None:
+            self._full = WaypointPath(
+                self.knots, self.coefficients, self.positions, self.rotations
+            )
+        return self._full
+
+    @property
+    def segments(self) -> Sequence[PathSegment]:
+        return self._whole().segments
+
+    @property
+    def speed_bound(self) -> tuple[float, float]:
+        return self._whole().speed_bound
+
+    def sample(self, t: float) -> PathSample:
+        if t >= self._duration:
+            return _copy(self._end)
+        if t < 0.0:
+            t = 0.0
+        k = bisect.bisect_right(self._knot_list, t) - 1
+        k = min(max(k, 0), len(self._h) - 1)
+        s = (t - self._knot_list[k]) / self._h[k]
+        s2 = s * s
+        S = np.array((1.0, s, s2, s2 * s, s2 * s2, s2 * s2 * s))
+        y = (self._interval(k) @ S).tolist()
+        phi = y[3:6]
+        omega, alpha = omega_alpha(phi, y[9:12], y[15:18])
+        R = exp_rotation(phi) @ self.rotations[k]
+        return _sample(y[0:3], R, y[6:9], omega, y[12:15], alpha)

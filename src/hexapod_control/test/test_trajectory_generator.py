@@ -749,3 +749,57 @@ def test_restart_at_starts_the_time_line_at_rest_at_a_given_pose():
     with pytest.raises(TrajectoryInputError, match='position'):
         gen.restart_at(8.0, [np.nan, 0, 0], R)
     assert gen.command_pose(7.3, HOME, [0, 0, 0, 1]).accepted  # and moves on from there
+
+
+@pytest.mark.parametrize(
+    ('command', 'reason'),
+    [
+        (('pose', [1e300, 0.0, 0.5]), r'^position: \[1e\+300, 0.0, 0.5\] m is 1e\+300 m from the'),
+        (('pose', [0.0, 0.0, -2.0]), r'^position: .* beyond the reach of the legs \(0\.\d+ m\)'),
+        (('waypoint', [0.0, 1e300, 0.5]), r'^waypoint 0: position: .* beyond the reach'),
+    ],
+    ids=['pose-1e300', 'pose-2m-below', 'waypoint-1e300'],
+)
+def test_a_position_no_leg_reaches_is_rejected_by_name_before_planning(command, reason):
+    """Issue 11 row 12: a 1e300 position used to fail inside Ruckig ("[ruckig] error in step 1,
+    dof: 0") with an overflow warning; now the field, the distance and the reach are named."""
+    g = PRESET.geometry
+    gen = TrajectoryGenerator(LIMITS, 1e-3, HOME, np.eye(3), reach=g.reach)
+    kind, p = command
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')  # no overflow warning on the way
+        if kind == 'pose':
+            r = gen.command_pose(0.0, p, [0, 0, 0, 1])
+        else:
+            r = gen.command_waypoints(0.0, [Waypoint(1.0, p, [0, 0, 0, 1])])
+    assert not r.accepted and re.search(reason, r.reason), r.reason
+    assert 'ruckig' not in r.reason and 'planner' not in r.reason
+
+
+def test_reach_is_a_true_bound_of_every_reachable_pose():
+    g = PRESET.geometry
+    A, B = g.base_points, g.platform_points
+    rng = np.random.default_rng(5)
+    for _ in range(200):  # the platform at a leg's full length in a random direction
+        R = exp_so3(rng.normal(size=3))
+        i = rng.integers(6)
+        u = rng.normal(size=3)
+        p = A[i] + g.leg_length_max[i] * u / np.linalg.norm(u) - R @ B[i]
+        assert np.linalg.norm(p) <= g.reach
+
+
+@pytest.mark.parametrize(
+    ('field', 'value', 'reason'),
+    [
+        ('twist', [1e300, 0, 0, 0, 0, 0], r'^waypoint 0: twist x is 1e\+300 m/s, beyond '),
+        ('twist', [0, 0, 0, 0, 0, -9.0], r'^waypoint 0: twist rz is -9 rad/s, beyond velocity_m'),
+        ('acceleration', [0, 0, 1e300, 0, 0, 0], r'^waypoint 0: acceleration z is 1e\+300 m/s'),
+    ],
+)
+def test_a_waypoint_rate_beyond_its_limit_is_rejected_by_name(field, value, reason):
+    gen = TrajectoryGenerator(LIMITS, 1e-3, HOME, np.eye(3))
+    mid = Waypoint(0.5, HOME + np.array([0.001, 0, 0]), [0, 0, 0, 1], **{field: value})
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        r = gen.command_waypoints(0.0, [mid, Waypoint(1.0, HOME, [0, 0, 0, 1])])
+    assert not r.accepted and re.search(reason, r.reason), r.reason

@@ -163,5 +163,7 @@ def test_malformed_programs_are_rejected_naming_the_field(text, match):
 
 def test_an_infeasible_circle_is_rejected_at_compile_time():
     fast = EXAMPLE_PROGRAM.replace('period: 1.5', 'period: 0.5').replace('ramp: 0.75', 'ramp: 0.3')
-    with pytest.raises(ProgramError, match=r'steps\[4\] \(circle 4\): rejected: waypoint timing'):
+    # the circle's analytic twist at a waypoint is beyond the limit: named with the waypoint
+    match = r'steps\[4\] \(circle 4\): rejected: waypoint \d+: twist y is .* beyond velocity_max'
+    with pytest.raises(ProgramError, match=match):
         compile_program(parse_program(fast), LIMITS, DT, HOME, np.eye(3))

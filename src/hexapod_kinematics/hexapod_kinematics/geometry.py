@@ -169,6 +169,17 @@ class HexapodGeometry:
         return self.leg_length_max - self.leg_length_min
 
     @property
+    def reach(self) -> float:
+        """float, metres: no reachable pose puts the platform origin farther than this from the
+        base origin (p = A_i + leg_i − R B_i, so |p| <= max|A_i| + max leg_length_max +
+        max|B_i|). A bound for refusing absurd commands, not the workspace."""
+        return float(
+            np.max(np.linalg.norm(self.base_points, axis=1))
+            + np.max(self.leg_length_max)
+            + np.max(np.linalg.norm(self.platform_points, axis=1))
+        )
+
+    @property
     def identity_sensors(self) -> bool:
         """True when readings are lengths (offsets 0, gains 1): the conversions are no-ops."""
         return self._identity_sensors

@@ -24,7 +24,9 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from hexapod_control.command_queue import CommandQueue
 from hexapod_control.ros import conversions as ccv
+from hexapod_control.ros.planner import CommandPlanner, PlannerConfig
 from hexapod_control.trajectory_generator import (
     TrajectoryGenerator,
     TrajectoryInputError,
@@ -103,6 +105,7 @@ class TrajectoryNode(Node):
             max_duration=declare(
                 self, 'trajectory.max_duration', 600.0, 'longest accepted motion, s', 0.001, 1e6
             ),
+            reach=g.reach,
             max_waypoints=declare(
                 self,
                 'trajectory.max_waypoints',
@@ -112,6 +115,17 @@ class TrajectoryNode(Node):
                 1000000,
             ),
         )
+        self.planner = CommandPlanner(
+            PlannerConfig(
+                limits,
+                self.period_ns * 1e-9,
+                self.generator.max_duration,
+                self.generator.max_waypoints,
+                g.reach,
+                preset if self.validator is not None else None,
+            )
+        )
+        self.commands = CommandQueue(self.generator, self.planner, self.period_ns * 1e-9)
         self.runner = None
         program = declare(
             self,
@@ -152,11 +166,17 @@ class TrajectoryNode(Node):
         self.estimate_sub = self.create_subscription(
             PoseStamped, 'platform/pose_estimate', self.on_estimate, self.loop_qos, raw=True
         )
+        # Commands as bytes: whatever arrives gets a status (malformed bytes included), and a
+        # trajectory's size is known before anything reads its points.
         self.create_subscription(
-            PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QOS
+            PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QOS, raw=True
         )
         self.create_subscription(
-            MultiDOFJointTrajectory, 'platform/trajectory', self.on_trajectory, COMMAND_QOS
+            MultiDOFJointTrajectory,
+            'platform/trajectory',
+            self.on_trajectory,
+            COMMAND_QOS,
+            raw=True,
         )
         self.create_service(Trigger, 'trajectory/halt', self.on_halt)
 
@@ -213,6 +233,8 @@ class TrajectoryNode(Node):
     def _publish_tick(self, k: int) -> None:
         t_ns = k * self.period_ns
         t = t_ns * 1e-9
+        if self.commands.waiting:
+            self.commands.update(t)  # what the planner process has planned, applied in order
         if self.runner is not None and not self.runner.finished:
             for command, result in self.runner.issue_due(self.generator, t):
                 if not result.accepted:
@@ -236,42 +258,64 @@ class TrajectoryNode(Node):
 
     # --- commands -----------------------------------------------------------------------------
 
-    def _accepted_time(self, header, joint_names=None) -> float | None:
+    def _accepted_time(self, frame_id: str, stamp_ns: int, joint_names=None) -> float | None:
         """The start time of a command with this header (and joint names), or None after
         publishing why it is rejected (wrong frame or joints, time going backwards)."""
         reason = None
-        if header.frame_id != cv.BASE_FRAME:
-            reason = f'frame_id must be {cv.BASE_FRAME!r}, got {header.frame_id!r}'
+        if frame_id != cv.BASE_FRAME:
+            reason = f'frame_id must be {cv.BASE_FRAME!r}, got {frame_id!r}'
         elif joint_names is not None and list(joint_names) != [cv.PLATFORM_JOINT]:
             reason = f'joint_names must be [{cv.PLATFORM_JOINT!r}], got {list(joint_names)}'
-        t = None if reason else self._command_time(cv.stamp_to_ns(header.stamp))
+        t = None if reason else self._command_time(stamp_ns)
         if t is None:
             reason = reason or 'time going backwards: stamp older than the previous command'
-            self._status('ERROR', 'rejected', reason)
+            self._reject(reason)
         return t
 
-    def on_target_pose(self, msg: PoseStamped) -> None:
-        t = self._accepted_time(msg.header)
-        if t is None:
-            return
-        q = msg.pose.orientation
-        p = msg.pose.position
-        self.generator.command_pose(t, [p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
-        self._report_events()
+    def _reject(self, reason: str, kind: str = 'command') -> None:
+        """Refused before planning: at once, or after the commands before it that still wait."""
+        if self.commands.waiting:
+            t = (self.next_tick or 0) * self.period_ns * 1e-9
+            self.commands.reject(kind, max(t, self.generator.time), reason)
+            self._report_events()
+        else:
+            self._status('ERROR', 'rejected', reason)
 
-    def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
-        t = self._accepted_time(msg.header, msg.joint_names)
+    def on_target_pose(self, data: bytes) -> None:
+        try:
+            stamp, frame, v = cdr.read_pose_stamped(data)
+        except cdr.CdrError as exc:
+            self._reject(f'malformed message: {exc}', 'pose')
+            return
+        t = self._accepted_time(frame.decode(errors='replace'), stamp)
+        if t is not None:
+            self._command('pose', t, (v[:3].copy(), v[3:].copy()), 1)
+
+    def on_trajectory(self, data: bytes) -> None:
+        try:
+            stamp, frame, names, points = ccv.trajectory_header_from_cdr(data)
+        except cv.MessageError as exc:
+            self._reject(str(exc), 'waypoints')
+            return
+        t = self._accepted_time(frame, stamp, names)
         if t is None:
             return
-        try:
-            waypoints = [ccv.waypoint_from_msg(pt) for pt in msg.points]
-        except ValueError as exc:
-            self._status('ERROR', 'rejected', f'bad waypoint: {exc}')
+        limit = self.generator.max_waypoints
+        if points > limit or points == 0:  # decided on the header: O(1) whatever the size
+            why = f'{points} waypoints > max_waypoints {limit}' if points else 'empty list'
+            self.commands.reject('waypoints', t, f'waypoints: {why}')
+            self._report_events()
             return
-        self.generator.command_waypoints(t, waypoints)
+        self._command('waypoints', t, bytes(data), points)
+
+    def _command(self, kind: str, t: float, payload, size: int) -> None:
+        """Planned and validated by the planner process; applied in order (``CommandQueue``)."""
+        nbytes = len(payload) if isinstance(payload, bytes) else 0
+        self.commands.add(kind, t, payload, size, nbytes)
         self._report_events()
 
     def on_halt(self, _request, response):
+        self.commands.cancel('superseded by trajectory/halt before it was planned')
         t = self._command_time(0)
         result = self.generator.halt(t)
         self._report_events()
@@ -304,6 +348,10 @@ class TrajectoryNode(Node):
         self.status_pub.publish(self.status)
         if level == 'ERROR':
             self.get_logger().warning(f'command {kind}: {message}')
+
+    def close(self) -> None:
+        """End the planner process (run_graph calls this before destroying the node)."""
+        self.planner.close()
 
 
 def _list(limits, name: str) -> list[float]:

@@ -13,6 +13,7 @@ import numpy as np
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from hexapod_control.trajectory_generator import Waypoint
+from hexapod_kinematics.ros import cdr
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.rotations import euler_zxz_to_matrix
 
@@ -25,11 +26,67 @@ def finite_position(values: Sequence[float]) -> np.ndarray:
     return p
 
 
+MIN_POINT_BYTES = 20
+"""The smallest serialised MultiDOFJointTrajectoryPoint: three empty sequences and a Duration."""
+
+
+def trajectory_header_from_cdr(data: bytes) -> tuple[int, str, list[str], int]:
+    """(stamp ns, frame_id, joint_names, number of points) of MultiDOFJointTrajectory bytes,
+    read from the first few dozen bytes whatever the message's size (the trajectory node decides
+    on a command's size before anything reads its points). Raises ``cv.MessageError`` on bytes
+    that cannot be such a message (including a point count the bytes cannot hold)."""
+    try:
+        r = cdr.Reader(data)
+        stamp, frame = r.header()
+        count = r.u32()
+        if count > 16:
+            raise cdr.CdrError(f'{count} joint names (the trajectory has one joint)')
+        names = [r.string().decode(errors='replace') for _ in range(count)]
+        points = r.u32()
+    except cdr.CdrError as exc:
+        raise cv.MessageError(f'malformed message: {exc}') from None
+    if points * MIN_POINT_BYTES > len(data) - r.pos:
+        raise cv.MessageError(
+            f'malformed message: {points} points cannot fit in {len(data)} bytes'
+        )
+    return stamp, frame.decode(errors='replace'), names, points
+
+
+def waypoints_from_msg(msg: MultiDOFJointTrajectory) -> list[Waypoint]:
+    """The ``Waypoint`` of every point (``waypoint_from_msg``). Velocities, like accelerations,
+    are given on every point or on none: a list that has them on some points only is a client
+    bug (e.g. zeros on the last point meaning "at rest", which the others would then be
+    estimated around), refused with the points named. ValueError names the point and field."""
+    waypoints = []
+    for i, pt in enumerate(msg.points):
+        try:
+            waypoints.append(waypoint_from_msg(pt))
+        except ValueError as exc:
+            raise ValueError(f'point {i}: {exc}') from None
+    n = len(waypoints)
+    for field in ('velocities', 'accelerations'):
+        given = [i for i, pt in enumerate(msg.points) if getattr(pt, field)]
+        if given and len(given) != n:
+            shown = ', '.join(map(str, given[:5])) + (', ...' if len(given) > 5 else '')
+            raise ValueError(
+                f'{field} given on {len(given)} of {n} points ({shown}): give them on every '
+                'point or on none (then they are estimated)'
+            )
+    return waypoints
+
+
 def waypoint_from_msg(pt: MultiDOFJointTrajectoryPoint) -> Waypoint:
     """The ``Waypoint`` of one MultiDOFJointTrajectoryPoint (one transform; optional velocity
-    and acceleration; time_from_start). The generator validates the values."""
+    and acceleration, one each: the one joint; time_from_start). The generator validates the
+    values."""
     if len(pt.transforms) != 1:
         raise ValueError(f'each point needs exactly one transform, got {len(pt.transforms)}')
+    for field in ('velocities', 'accelerations'):
+        if len(getattr(pt, field)) > 1:
+            raise ValueError(
+                f'{field}: {len(getattr(pt, field))} twists, but the trajectory has one joint '
+                f'({cv.PLATFORM_JOINT!r}): give one twist or none'
+            )
     tr = pt.transforms[0]
     twist = cv.twist_from_msg(pt.velocities[0]) if pt.velocities else None
     accel = cv.twist_from_msg(pt.accelerations[0]) if pt.accelerations else None

@@ -869,3 +869,24 @@ __all__ = [
     'validate_pose',
     'would_accept',
 ]
+
+
+def query_handler(preset):
+    """``handler((position, rotation, current_pose, frame_id)) -> dict``: ``would_accept`` for a
+    process of its own (the guard node's ``guard/validate`` answers, ``ros.offload``: a query
+    costs 4-13 ms, its first one seconds of compilation, which must not stall the loop). The
+    dict holds what the node's status needs: accepted, reason, layer, bitmask, key_values."""
+    config = GuardConfig.from_preset(preset)
+
+    def handle(request) -> dict:
+        p, R, current_pose, frame_id = request
+        result = would_accept(config, (p, R), current_pose=current_pose, frame_id=frame_id)
+        return {
+            'accepted': bool(result.accepted),
+            'reason': result.describe(),
+            'layer': result.layer or '',
+            'bitmask': int(result.bitmask),
+            'key_values': list(result.as_key_values()),
+        }
+
+    return handle

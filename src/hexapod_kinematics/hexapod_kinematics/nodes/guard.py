@@ -11,7 +11,8 @@ measured pose inside its stop band, starts a controlled stop within the velocity
 limits (no jump in the reference) and latches the fault; ``guard/reset`` (std_srvs/Trigger) clears
 it only once the condition has cleared. ``guard/validate`` (PoseStamped in) answers "would a move
 to this pose from the current reference be accepted?" on ``guard/validation`` (DiagnosticStatus),
-without moving, like PI's ``VMO?``.
+without moving, like PI's ``VMO?``; each query is answered, in order, by a process of its own
+(``ros.offload``: 4-13 ms a query, never on the loop's thread), at most ``MAX_QUERIES`` waiting.
 """
 
 from __future__ import annotations
@@ -23,11 +24,12 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from hexapod_kinematics.guard import GuardConfig, RuntimeGuard, would_accept
+from hexapod_kinematics.guard import GuardConfig, RuntimeGuard
 from hexapod_kinematics.path import PathSample
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
+from hexapod_kinematics.ros.offload import Offload, OffloadError
 from hexapod_kinematics.ros.params import (
     declare,
     declare_robot,
@@ -42,6 +44,9 @@ from hexapod_kinematics.ros.qos import (
 )
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
+
+MAX_QUERIES = 32
+"""guard/validate queries waiting for their answer; another one is refused as busy."""
 
 
 class GuardNode(Node):
@@ -98,7 +103,14 @@ class GuardNode(Node):
         self.create_subscription(
             PoseStamped, 'platform/pose_estimate', self.on_pose, self.loop_qos, raw=True
         )
-        self.create_subscription(PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS)
+        # Queries as bytes (a malformed one is answered too), answered by a process of its own
+        # (``ros.offload``): a query costs milliseconds, which the loop's thread must not wait.
+        self.queries = Offload(
+            'hexapod_kinematics.guard.validate:query_handler', preset, name='guard-validate'
+        )
+        self.create_subscription(
+            PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS, raw=True
+        )
         self.create_service(Trigger, 'guard/reset', self.on_reset)
 
     def on_pose(self, data: bytes) -> None:
@@ -109,6 +121,8 @@ class GuardNode(Node):
         self.measured = (stamp, p, R)
 
     def on_reference(self, data: bytes) -> None:
+        if self.queries.in_flight:  # the answers to guard/validate, on the loop's clock
+            self._answer_queries()
         try:
             stamp, p, R, twist, accel = cv.reference_from_cdr(data)
             sample = PathSample(p, R, twist, accel)
@@ -180,39 +194,44 @@ class GuardNode(Node):
         self.state_pub.publish(msg)
         self.last_state_ns = stamp
 
-    def on_validate(self, msg: PoseStamped) -> None:
+    def on_validate(self, data: bytes) -> None:
         try:
-            p, R = cv.pose_from_msg(msg.pose)
-            request = (p, R)
+            _, frame, p, R = cv.pose_from_cdr(data)
         except cv.MessageError as exc:
-            request = None
-            reason = str(exc)
-        if request is None:
-            status = cv.diagnostic_status(
-                'guard/validate',
+            self._validation('ERROR', f'rejected: {exc}', {'accepted': False, 'layer': 'input'})
+            return
+        if self.queries.in_flight >= MAX_QUERIES:
+            self._validation(
                 'ERROR',
-                f'rejected: {reason}',
+                f'rejected: busy: {self.queries.in_flight} validations waiting; ask again later',
                 {'accepted': False, 'layer': 'input'},
             )
-        else:
-            result = would_accept(
-                self.config,
-                request,
-                current_pose=self.reference_pose,
-                frame_id=msg.header.frame_id,
-            )
-            status = cv.diagnostic_status(
-                'guard/validate',
-                'OK' if result.accepted else 'ERROR',
-                result.describe(),
-                {
-                    'accepted': result.accepted,
-                    'layer': result.layer or '',
-                    'bitmask': result.bitmask,
-                },
-            )
-            status.values += [KeyValue(key=k, value=v) for k, v in result.as_key_values()]
+            return
+        self.queries.submit(None, (p, R, self.reference_pose, frame))
+        self._answer_queries()
+
+    def _answer_queries(self) -> None:
+        for _, result in self.queries.poll():
+            if isinstance(result, OffloadError):
+                self._validation(
+                    'ERROR', f'rejected: {result.message}', {'accepted': False, 'layer': 'input'}
+                )
+                continue
+            values = {'accepted': result['accepted'], 'layer': result['layer'],
+                      'bitmask': result['bitmask']}  # fmt: skip
+            self._validation(
+                'OK' if result['accepted'] else 'ERROR', result['reason'], values,
+                result['key_values'],
+            )  # fmt: skip
+
+    def _validation(self, level: str, message: str, values: dict, more=()) -> None:
+        status = cv.diagnostic_status('guard/validate', level, message, values)
+        status.values += [KeyValue(key=k, value=v) for k, v in more]
         self.validation_pub.publish(status)
+
+    def close(self) -> None:
+        """End the validation process (run_graph calls this before destroying the node)."""
+        self.queries.close()
 
     def on_reset(self, _request, response):
         # The guard's time line is the reference stamps (a tick ahead of the clock).
