@@ -23,10 +23,12 @@ HERE = Path(__file__).resolve().parent
 # name, script, takes --quick, what it measures
 BENCHES = (
     ('dk', 'bench_dk.py', False, 'direct kinematics per warm-started solve, against baselines'),
+    ('modes', 'bench_assembly_modes.py', True, 'every assembly mode: homotopy vs multistart'),
     ('guard', 'bench_guard.py', True, 'guard check per reference; whole-path validation'),
     ('trajectory', 'bench_trajectory.py', False, 'trajectory planning and sampling'),
     ('plant', 'bench_plant.py', True, 'plant step, dynamics calls, in-process real-time factor'),
     ('recorder', 'bench_recorder.py', True, 'MCAP recorder cost per message'),
+    ('sources', 'bench_sources.py', True, 'source gates and stamp checks per loop message'),
     ('loop', 'bench_loop.py', True, 'the whole graph over DDS: latency, misses, rates'),
 )
 

@@ -48,6 +48,7 @@ class QueuedCommand:
     nbytes: int
     plan: object | None = None  # the planner's answer (accepted, reason, duration, path, ...)
     rejected: str = ''  # refused before planning: the reason, answered in its turn
+    tag: object = None  # the caller's (e.g. the header stamp), given back with its answer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,7 +70,8 @@ class CommandQueue:
     """See the module docstring. ``planner`` has ``submit(key, kind, start, payload)`` and
     ``poll() -> [(key, plan)]`` (``plan.accepted``, ``.reason``, ``.duration``, ``.path``:
     the waypoint path to follow, None for a pose, which is planned again here from the same
-    state; ``.seconds``: the planner's time)."""
+    state; ``.seconds``: the planner's time). ``on_answer(cmd, result)``, if set, is called
+    after each command is answered (``result``: the generator's CommandResult)."""
 
     def __init__(
         self,
@@ -93,32 +95,38 @@ class CommandQueue:
         self.seconds_per_unit = 0.01  # the planner's recent time per (1 + waypoints), EWMA
         self._keys = 0
         self._by_key: dict[int, QueuedCommand] = {}
+        self.on_answer: Callable[[QueuedCommand, object], None] | None = None
 
     @property
     def waiting(self) -> int:
         """Commands not yet applied or rejected."""
         return len(self._by_key)
 
-    def add(self, kind: str, t_request: float, payload, size: int = 1, nbytes: int = 0) -> None:
+    def add(
+        self, kind: str, t_request: float, payload, size: int = 1, nbytes: int = 0, tag=None
+    ) -> None:
         """A command (header checks passed) that may start at ``t_request`` s."""
+        cmd = QueuedCommand(0, kind, t_request, payload, size, nbytes, tag=tag)
         used = sum(c.nbytes for c in self._by_key.values())
         if len(self._by_key) >= self.max_commands or used + nbytes > self.max_bytes:
-            self.generator.record_rejection(
+            result = self.generator.record_rejection(
                 max(t_request, self.generator.time),
                 kind,
                 f'busy: {len(self._by_key)} commands ({used / 2**20:.1f} MiB) are waiting to be '
                 'planned; send it again later',
             )
+            self._answered(cmd, result)
             return
-        self._enqueue(QueuedCommand(0, kind, t_request, payload, size, nbytes))
+        self._enqueue(cmd)
 
-    def reject(self, kind: str, t_request: float, reason: str) -> None:
+    def reject(self, kind: str, t_request: float, reason: str, tag=None) -> None:
         """A command refused before planning (its header): answered at once when nothing
         waits, else in its turn after the commands that came before it."""
+        cmd = QueuedCommand(0, kind, t_request, None, 0, 0, tag=tag)
         if not self._by_key:
-            self.generator.record_rejection(max(t_request, self.generator.time), kind, reason)
+            g = self.generator
+            self._answered(cmd, g.record_rejection(max(t_request, g.time), kind, reason))
             return
-        cmd = QueuedCommand(0, kind, t_request, None, 0, 0)
         cmd.rejected = reason
         self._enqueue(cmd)
 
@@ -134,12 +142,16 @@ class CommandQueue:
         else:
             self._submit_later(cmd)
 
-    def cancel(self, reason: str) -> None:
-        """Reject everything waiting (e.g. a halt)."""
+    def cancel(self, reason: str, superseded: Callable[[QueuedCommand, str], None] | None = None):
+        """Reject everything waiting (e.g. a hold), or, with ``superseded``, hand each command to
+        it instead (e.g. a halt: not executed, rather than refused)."""
         commands = (self.batch.commands if self.batch else []) + self.later
-        for cmd in commands:
-            self._reject(cmd, reason)
         self.batch, self.later = None, []
+        for cmd in commands:
+            if superseded is not None and self._by_key.pop(cmd.key, None) is not None:
+                superseded(cmd, reason)
+            else:
+                self._reject(cmd, reason)
 
     def update(self, t: float) -> None:
         """At the tick ``t`` s (before ``generator.update(t)``): take the answers that are in,
@@ -235,23 +247,29 @@ class CommandQueue:
         plan = cmd.plan
         g = self.generator
         if not plan.accepted:
-            g.record_rejection(t, cmd.kind, plan.reason)
+            self._answered(cmd, g.record_rejection(t, cmd.kind, plan.reason))
             return
         path = plan.path
         if cmd.kind == 'pose':  # the same Ruckig problem from the same state: the same path
             replanned = g.plan('pose', g.start_state(t), cmd.payload, validate=False)
             path = replanned.path if replanned.accepted else None
             if path is None or path.duration != plan.duration:
-                g.record_rejection(t, cmd.kind, 'internal error: the move planned again differs')
+                why = 'internal error: the move planned again differs'
+                self._answered(cmd, g.record_rejection(t, cmd.kind, why))
                 return
-        result = g.command_planned(t, cmd.kind, path)
+        result = g.command_planned(t, cmd.kind, path, getattr(plan, 'verdict', None))
         if not result.accepted:
-            g.record_rejection(t, cmd.kind, f'internal error: {result.reason}')
+            result = g.record_rejection(t, cmd.kind, f'internal error: {result.reason}')
+        self._answered(cmd, result)
 
     def _reject(self, cmd: QueuedCommand, reason: str) -> None:
         if self._by_key.pop(cmd.key, None) is not None:
             g = self.generator
-            g.record_rejection(max(g.time, cmd.t_request), cmd.kind, reason)
+            self._answered(cmd, g.record_rejection(max(g.time, cmd.t_request), cmd.kind, reason))
+
+    def _answered(self, cmd: QueuedCommand, result) -> None:
+        if self.on_answer is not None:
+            self.on_answer(cmd, result)
 
     def _on_tick(self, t: float) -> float:
         return -(-round(t / self.period_s * 1e6) // 1_000_000) * self.period_s

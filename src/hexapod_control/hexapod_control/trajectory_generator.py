@@ -220,14 +220,17 @@ class CommandResult:
 
 @dataclasses.dataclass(frozen=True)
 class TrajectoryEvent:
-    """A status event: ``kind`` is 'accepted', 'rejected' or 'done'; ``command`` is 'pose',
-    'waypoints' or 'halt'; ``time`` the sim time (s); ``reason`` why (rejections) or a note."""
+    """A status event: ``kind`` is 'accepted', 'rejected', 'done' or 'interrupted'
+    (``restart_at``); ``command`` is 'pose', 'waypoints' or 'halt'; ``time`` the sim time (s);
+    ``reason`` why (rejections, interruptions) or a note."""
 
     time: float
     command_id: int
     command: str
     kind: str
     reason: str = ''
+    verdict: Any = None
+    """The validator's verdict on the command's path (None without one)."""
 
     @property
     def status(self) -> str:
@@ -477,8 +480,11 @@ class TrajectoryGenerator:
             'waypoints', t, dry_run, lambda start: self._plan_waypoints(start, waypoints)
         )
 
-    def command_planned(self, t: float, kind: str, path: Path) -> CommandResult:
-        """Follow ``path``, planned and validated earlier by a command of ``kind``, from ``t``.
+    def command_planned(
+        self, t: float, kind: str, path: Path, verdict: Any = None
+    ) -> CommandResult:
+        """Follow ``path``, planned and validated earlier by a command of ``kind``, from ``t``
+        (``verdict``: the validator's verdict then, reported with the acceptance).
 
         Accepted only if the reference state at ``t`` is the path's start (pose, twist and
         acceleration within 1e-12): then planning and validation are not repeated (they take
@@ -497,27 +503,46 @@ class TrajectoryGenerator:
             return CommandResult(
                 False, 'the planned path does not start at the current state', path, path.duration
             )
-        return self._run(kind, t, False, lambda _start: path, validate=False)
-
-    def restart_at(self, t: float, position, orientation) -> None:
-        """Start the time line again at ``t`` s, at rest at the pose (position (3,) m,
-        orientation quaternion or matrix), e.g. the measured pose when the node joins a running
-        loop. No command is running afterwards (no event); raises ``TrajectoryInputError``."""
-        t = float(t)
-        if not math.isfinite(t) or t < self._time:
-            raise TrajectoryInputError(f'restart time {t!r} s is before the last time seen')
-        try:
-            p = _finite_vector(position, 3, 'position')
-            R = rotation_from(orientation)
-        except CommandError as exc:
-            raise TrajectoryInputError(str(exc)) from None
-        self._path = HoldPath(p, R)
-        self._t0 = self._time = t
-        self._done = True
+        return self._run(kind, t, False, lambda _start: path, validate=False, verdict=verdict)
 
     def halt(self, t: float) -> CommandResult:
         """Decelerate to rest within the acceleration and jerk limits, from the state at ``t``."""
         return self._run('halt', t, False, self._plan_halt, validate=False)
+
+    @staticmethod
+    def check_pose(position, orientation) -> str:
+        """Why a pose target is malformed (NaN/Inf, sizes, a non-unit quaternion or a non-
+        orthonormal matrix), '' if it is not: the input checks of ``command_pose``, without
+        planning."""
+        try:
+            _finite_vector(position, 3, 'position')
+            rotation_from(orientation)
+        except CommandError as exc:
+            return str(exc)
+        return ''
+
+    def restart_at(self, t: float, position, orientation, reason: str = '') -> int:
+        """Restart the reference at rest at (position (3,) m, orientation quaternion/matrix) from
+        ``t``: where the platform is after a hold, so that resuming does not step. The active
+        motion ends there (event 'interrupted' if it was still moving). Returns the active
+        command id it ended (0 if none). Raises ``CommandError`` for a bad pose or time."""
+        t = float(t)
+        if not math.isfinite(t) or t < self._time:
+            raise CommandError(f'restart at {t!r} s is before the last time seen {self._time!r} s')
+        p = _finite_vector(position, 3, 'position')
+        R = rotation_from(orientation)
+        ended = 0
+        if not self._done and self.is_moving(t):
+            ended = self._active_id
+            self._events.append(
+                TrajectoryEvent(t, self._active_id, self._active_kind, 'interrupted', reason)
+            )
+        self._path = HoldPath(p, R)
+        self._t0 = t
+        self._time = t
+        self._done = True
+        self._active_kind = 'hold'
+        return ended
 
     def start_state(self, t: float) -> PathSample:
         """The state a command issued at ``t`` s plans from (the reference at ``t``)."""
@@ -550,10 +575,11 @@ class TrajectoryGenerator:
         self._command_id += 1
         return self._reject(float(t), self._command_id, kind, reason, None, None, False)
 
-    def _checked(self, plan, start: PathSample, validate: bool):
+    def _checked(self, plan, start: PathSample, validate: bool, verdict=None):
         """(path, verdict) of ``plan(start)`` after the duration and validator checks, as a
-        CommandResult (accepted or with the reason; command id -1)."""
-        path = verdict = None
+        CommandResult (accepted or with the reason; command id -1). ``verdict``: one given
+        with an already validated path (``command_planned``)."""
+        path = None
         try:
             path = plan(start)
             if path.duration > self.max_duration:
@@ -579,7 +605,7 @@ class TrajectoryGenerator:
             return CommandResult(False, reason, path, path.duration if path else 0.0, -1, verdict)
         return CommandResult(True, '', path, path.duration, -1, verdict)
 
-    def _run(self, kind: str, t: Any, dry_run: bool, plan, validate: bool = True):
+    def _run(self, kind: str, t: Any, dry_run: bool, plan, validate: bool = True, verdict=None):
         if not dry_run:
             self._command_id += 1
         cid = self._command_id if not dry_run else -1
@@ -598,7 +624,7 @@ class TrajectoryGenerator:
             start = self._base_state(t)
         except CommandError as exc:
             return self._reject(t, cid, kind, str(exc), None, None, dry_run)
-        checked = self._checked(plan, start, validate)
+        checked = self._checked(plan, start, validate, verdict)
         path, verdict = checked.path, checked.verdict
         if not checked.accepted:
             return self._reject(t, cid, kind, checked.reason, path, verdict, dry_run)
@@ -617,13 +643,13 @@ class TrajectoryGenerator:
         self._done = False
         self._active_id = cid
         self._active_kind = kind
-        self._events.append(TrajectoryEvent(t, cid, kind, 'accepted', note))
+        self._events.append(TrajectoryEvent(t, cid, kind, 'accepted', note, verdict))
         return result
 
     def _reject(self, t, cid, kind, reason, path, verdict, dry_run) -> CommandResult:
         if not dry_run:
             t_event = t if isinstance(t, float) and self._time <= t < math.inf else self._time
-            self._events.append(TrajectoryEvent(t_event, cid, kind, 'rejected', reason))
+            self._events.append(TrajectoryEvent(t_event, cid, kind, 'rejected', reason, verdict))
         duration = path.duration if path is not None else 0.0
         return CommandResult(False, reason, path, duration, cid, verdict)
 

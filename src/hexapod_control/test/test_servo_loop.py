@@ -94,17 +94,88 @@ def test_the_watchdog_holds_on_a_stale_estimate_and_reset_needs_fresh_inputs():
         assert _estimate(loop, k) is not None
     lengths = np.full(6, 0.5)
     assert loop.measurement(3 * P, lengths, np.zeros(6)) is None  # fresh: nothing to do
-    out = loop.measurement(20 * P, lengths, np.zeros(6))  # no estimate for 18 ms
-    assert loop.mode == 'hold' and 'estimate stale (0.018 s)' in loop.hold_reason
-    assert out.hold and out.stamp == 20 * P and loop.law.held == 0.5
+    # tick 20 may come before its own estimate: judged at tick 3, the inputs are fresh
+    assert loop.measurement(20 * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+    for k in (21, 22):  # old, but only 3 and 4 measurements without an estimate
+        assert loop.measurement(k * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+    out = loop.measurement(23 * P, lengths, np.zeros(6))  # the 5th: the observer is silent
+    assert loop.mode == 'hold' and 'estimate stale (0.020 s)' in loop.hold_reason
+    assert out.hold and out.stamp == 23 * P and loop.law.held == 0.5
     ok, why = loop.reset('computed_torque')
     assert not ok and 'still stale' in why and loop.mode == 'hold'
-    loop.reference(21 * P, _ref(21))
-    assert _estimate(loop, 21) is None  # held: estimates do not command
-    loop.measurement(21 * P, lengths, np.zeros(6))
+    loop.reference(24 * P, _ref(24))
+    assert _estimate(loop, 24) is None  # held: estimates do not command
+    loop.measurement(24 * P, lengths, np.zeros(6))
     ok, why = loop.reset('computed_torque')
     assert ok and why == 'resumed computed_torque' and loop.law.held is None
     assert ('reset_integral',) in loop.law.calls
+
+
+def test_after_a_stall_the_newest_measurement_may_come_before_its_estimate_without_a_hold():
+    loop = _loop(wait=False, est=10 * P)
+    lengths = np.full(6, 0.5)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.measurement(k * P, lengths, np.zeros(6))
+        assert _estimate(loop, k) is not None
+    # the host stalled 40 ms: the plant integrated on, then every node wakes up at once
+    assert loop.measurement(42 * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+    loop.reference(42 * P, _ref(42))
+    out = _estimate(loop, 42)
+    assert out is not None and out.stamp == 42 * P and not out.hold
+    assert loop.measurement(43 * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+
+
+def test_a_busy_graph_is_not_a_dead_observer():
+    """Sim time ran on 30 ms while the whole graph (one thread) was busy: the controller saw
+    one measurement in that time, as the observer did; no hold. A silent observer: hold."""
+    loop = _loop(wait=False, est=10 * P)
+    lengths = np.full(6, 0.5)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.measurement(k * P, lengths, np.zeros(6))
+        _estimate(loop, k)
+    for k in (33, 34):  # the graph ran again: old inputs, two measurements
+        assert loop.measurement(k * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
+    loop.reference(34 * P, _ref(34))
+    assert _estimate(loop, 34) is not None
+    for k in range(35, 50):  # now the observer is silent while measurements keep coming
+        loop.measurement(k * P, lengths, np.zeros(6))
+    assert loop.mode == 'hold' and 'estimate stale' in loop.hold_reason
+
+
+@pytest.mark.parametrize('first', ['measurement', 'refusal'])
+def test_a_refused_estimate_holds_that_tick_whichever_message_comes_first(first):
+    """The observer withholds the estimate of tick 3 (not certified): the loop holds at once and
+    answers tick 3 with the legs held at tick 3's lengths, in either arrival order (lockstep's
+    determinism); it stays latched, and reset needs fresh estimates again."""
+    loop = _loop(wait=True)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.reference((k + 1) * P, _ref(k + 1))
+        loop.measurement(k * P, np.full(6, 0.5), np.zeros(6))
+        assert _estimate(loop, k) is not None
+    loop.reference(4 * P, _ref(4))
+    lengths = np.full(6, 0.51)
+    why = 'uniqueness radius 0.0010 mm; needed 0.2 mm'
+    if first == 'measurement':
+        assert loop.measurement(3 * P, lengths, np.zeros(6)) is None  # waits for the estimate
+        out = loop.estimate_refused(3 * P, why)
+    else:
+        assert loop.estimate_refused(3 * P, why) is None  # waits for tick 3's lengths
+        assert loop.measurement(2 * P, np.full(6, 0.5), np.zeros(6)) is None  # an older one
+        out = loop.measurement(3 * P, lengths, np.zeros(6))
+    assert out is not None and out.hold and out.stamp == 3 * P
+    assert loop.mode == 'hold' and loop.law.held == 0.51
+    assert loop.hold_reason == f'estimate not certified (tick {3 * P} ns): {why}'
+    assert loop.estimate_refused(4 * P, why) is None  # already holding
+    assert loop.measurement(4 * P, lengths, np.zeros(6)).hold
+    ok, reason = loop.reset('computed_torque')
+    assert not ok and 'no certified estimate since' in reason
+    loop.reference(5 * P, _ref(5))
+    assert _estimate(loop, 5) is None  # a certified estimate again (held: no command)
+    ok, reason = loop.reset('computed_torque')
+    assert ok, reason
 
 
 def test_a_stale_reference_holds_too():
@@ -180,3 +251,77 @@ def test_joining_a_running_loop_far_from_the_reference_holds_and_near_it_tracks(
     start.measurement(0, lengths, np.zeros(6))
     start.reference(0, _ref(1))
     assert not _estimate(start, 0).hold
+
+
+def _held(loop, k_hold=30):
+    """A loop answering ticks 0..2, then held at tick ``k_hold`` on a stale estimate, with the
+    platform's last estimate at x = 2 mm + 1 um."""
+    lengths = np.full(6, 0.5)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.measurement(k * P, lengths, np.zeros(6))
+        assert _estimate(loop, k) is not None
+    for k in range(k_hold - 5, k_hold + 1):  # stale, and the watchdog's 5 measurements seen
+        loop.measurement(k * P, lengths, np.zeros(6))
+    assert loop.mode == 'hold'
+    return lengths
+
+
+def test_reset_resumes_only_once_the_reference_is_at_rest_at_the_measured_pose():
+    """controller/reset never steps: the reference went on without the platform (here it is at
+    x = 40 mm, the platform at 2 mm); reset asks for the reference at the measured pose and the
+    loop resumes when the reference it gets is there, at rest."""
+    loop = _loop(wait=False, est=10 * P, ref=50 * P)
+    lengths = _held(loop)
+    loop.reference(31 * P, _ref(40))  # a fresh reference, but far from the platform
+    _estimate(loop, 31)  # the estimate: x = 31 mm + 1 um
+    loop.measurement(31 * P, lengths, np.zeros(6))
+    events = list(loop.events)
+    ok, why = loop.reset('computed_torque')
+    assert ok and 'once the reference restarts at the measured pose' in why, why
+    assert loop.mode == 'hold' and loop.resuming == 'computed_torque' and loop.resumes == 1
+    np.testing.assert_allclose(loop.resume_pose[0], [31e-3 + 1e-6, 0, 0])
+    assert loop.measurement(32 * P, lengths, np.zeros(6)).hold  # still held: ref is elsewhere
+    p_here = loop.resume_pose[0]
+    loop.reference(33 * P, (p_here, EYE, np.zeros(6), np.zeros(6)))  # the re-based reference
+    out = loop.measurement(33 * P, lengths, np.zeros(6))
+    assert loop.mode == 'computed_torque' and not loop.resuming and loop.hold_reason == ''
+    assert out is None and loop.law.held is None  # tick 33 is answered by the law, not held
+    assert loop.events[len(events) :][-1] == 'resumed computed_torque from the measured pose'
+
+
+def test_reset_waits_for_the_legs_to_rest_and_gives_up_after_the_timeout():
+    loop = _loop(wait=False, est=10 * P, ref=50 * P)
+    loop.resume_timeout_ns = 100 * P
+    lengths = _held(loop)
+    loop.reference(31 * P, _ref(40))
+    _estimate(loop, 31)
+    loop.measurement(31 * P, lengths, np.full(6, 1e-3))  # the hold is still settling
+    ok, why = loop.reset('computed_torque')
+    assert not ok and 'still moving' in why and not loop.resuming
+    loop.measurement(32 * P, lengths, np.zeros(6))
+    ok, why = loop.reset('computed_torque')
+    assert ok and loop.resuming
+    for k in range(33, 140):  # the reference never comes to the platform (held at 31 mm)
+        loop.reference(k * P, _ref(40))
+        loop.pose(k * P, np.array([31e-3, 0, 0]), EYE)
+        loop.twist(k * P, np.zeros(6))
+        loop.measurement(k * P, lengths, np.zeros(6))
+    assert loop.mode == 'hold' and not loop.resuming
+    assert 'resume failed: the reference did not restart at the measured pose' in loop.hold_reason
+
+
+def test_an_estimate_ahead_of_every_measurement_waits_and_an_old_measurement_changes_nothing():
+    """An estimate stamped after the newest measurement is not the plant's tick: not answered
+    until that measurement has been seen (then at once)."""
+    loop = _loop(wait=False)
+    lengths = np.full(6, 0.5)
+    loop.reference(0, _ref(0))
+    loop.measurement(0, lengths, np.zeros(6))
+    assert _estimate(loop, 0).stamp == 0
+    loop.reference(1 * P, _ref(1))
+    assert _estimate(loop, 5) is None  # tick 5 not measured yet
+    out = loop.measurement(5 * P, lengths, np.zeros(6))
+    assert out is not None and out.stamp == 5 * P and not out.hold
+    assert loop.measurement(2 * P, np.full(6, 0.1), np.zeros(6)) is None
+    assert loop.measured[0] == 5 * P and loop.measured[1][0] == 0.5

@@ -187,6 +187,35 @@ def test_measured_pose_in_its_stop_band_stops_the_platform(left):
     assert ok, why
 
 
+def test_an_estimate_refused_by_the_observer_stops_and_reset_waits_for_a_certified_one(config):
+    """observer/status 'uncertified' (the estimate withheld): the guard brakes to a stop within
+    limits, the fault names the observer, and reset is refused until the observer certifies
+    again."""
+    h = config.geometry.home_position
+    guard = RuntimeGuard(config, initial=_rest(h))
+    W = np.array([0.01, 0.0, 0.0, 0, 0, 0])
+    refs = [_constant_twist(h, np.eye(3), W, (k + 1) * DT) for k in range(300)]
+    why = 'estimate not certified: uniqueness radius 0.0012 mm; needed 0.1800 mm'
+    outs, states = [], []
+    for k, ref in enumerate(refs):
+        out, st = guard.update((k + 1) * DT, ref, None, why if k >= 50 else None)
+        outs.append(out)
+        states.append(st)
+    assert not states[49].latched and states[50].latched
+    fault = states[50].fault
+    assert fault.source == 'observer' and fault.label == 'pose_estimate' and why in fault.message
+    assert states[-1].mode == 'stopped'
+    _check_outputs(config, outs)
+    hold = states[-1].brake.end()
+    t = 0.4
+    guard.update(t, _rest(hold.position), None, why)
+    ok, reason = guard.reset(t)
+    assert not ok and 'observer refuses its estimate' in reason and why in reason
+    guard.update(t + DT, _rest(hold.position), (hold.position, hold.rotation), None)
+    ok, reason = guard.reset(t + DT)
+    assert ok, reason
+
+
 @pytest.mark.parametrize(
     ('bad', 'source'),
     [
@@ -298,3 +327,74 @@ def test_random_streams_never_output_an_unsafe_reference(config):
         stopped += int(states[-1].latched)
     assert 3 <= stopped <= 11  # the sample has both outcomes
     assert kn.K == 62
+
+
+def _guard_state(guard):
+    last = guard._last
+    return (
+        guard.mode,
+        guard.fault,
+        guard._t_prev,
+        guard._last_t,
+        guard._last_brake_time,
+        guard._measured_ok,
+        None if last is None else tuple(np.concatenate([last.position, last.rotation.ravel()])),
+    )
+
+
+def test_the_fast_path_decides_and_leaves_the_state_exactly_as_update(config, left):
+    """``try_pass`` then (when it declines) ``update`` against ``update`` alone, on random
+    streams that pass, leave the limits, jump, run time backwards and carry measured poses in
+    and out of their stop band: the same outputs and the same guard state at every step."""
+    rng = np.random.default_rng(11)
+    h = config.geometry.home_position
+    fast_taken = declined = 0
+    for trial in range(8):
+        slow, fast = (RuntimeGuard(config, initial=_rest(h)) for _ in range(2))
+        V = rng.normal(size=3) * 0.04
+        Om = rng.normal(size=3) * 0.3
+        t = 0.0
+        for k in range(1, 400):
+            t += DT if rng.random() > 0.01 else -DT  # now and then time runs backwards
+            s = k * DT
+            p = h + V * s
+            if rng.random() < 0.005:
+                p = p + 0.01  # a jump
+            ref = PathSample(p, exp_so3(Om * s), np.r_[V, Om], np.zeros(6))
+            measured = None
+            if k % 3:
+                mp = p + (0.02 if (trial == 5 and k > 200) else 0.0)  # far off: stop band
+                measured = (mp, ref.rotation.copy())
+            out_slow, _ = slow.update(t, ref, measured)
+            args = (ref.position, ref.rotation, ref.twist, ref.acceleration, measured)
+            if fast.try_pass(t, *args):
+                fast_taken += 1
+                assert out_slow is ref  # update passed the very same reference
+            else:
+                declined += 1
+                out_fast, _ = fast.update(t, ref, measured)
+                assert (out_fast is ref) == (out_slow is ref)
+            assert _guard_state(fast) == _guard_state(slow)
+    assert fast_taken > 1000 and declined > 100
+
+
+def test_a_reference_restarting_at_rest_at_the_measured_pose_is_no_jump(config, left):
+    """After a controller hold the reference restarts where the platform is: that jump passes
+    (at rest, at the measured pose, within the resume tolerances); the same jump elsewhere, or
+    while moving, is a continuity fault."""
+    home = left.geometry.home_position
+    far = home + np.array([0.008, 0.0, 0.0])  # where the held platform is, 8 mm away
+    for measured, ref, passes in (
+        ((far, np.eye(3)), _rest(far), True),
+        ((far, np.eye(3)), _rest(far + np.array([0.0, 0.0, 5e-4])), False),  # 0.5 mm off
+        ((home + np.array([0.0, 0.004, 0.0]), np.eye(3)), _rest(far), False),  # not there
+        ((far, np.eye(3)), PathSample(far, np.eye(3), np.full(6, 0.01), np.zeros(6)), False),
+        (None, _rest(far), False),
+    ):
+        guard = RuntimeGuard(config, initial=_rest(home))
+        out, state = guard.update(DT, _rest(home), measured)
+        assert state.mode == 'passing'
+        out, state = guard.update(2 * DT, ref, measured)
+        assert (state.fault is None) == passes, (measured, ref, state.fault)
+        if passes:
+            np.testing.assert_array_equal(out.position, far)

@@ -2,19 +2,22 @@
 
 The reference below recomputes every layer from its definition with plain numpy (no guard code:
 its own torsion decomposition, an exhaustive segment distance, numpy SVD/solve, the
-d/dt J⁻¹ form of ρ̈), and the paths are small local ``Path`` implementations (straight, general,
-concatenated) since the real trajectory generator is written elsewhere.
+d/dt J⁻¹ form of ρ̈, Pinocchio's closed chain for the leg forces), and the paths are small
+local ``Path`` implementations (straight, general, concatenated) since the real trajectory
+generator is written elsewhere.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
 import pytest
 
-from hexapod_kinematics.geometry import load_preset
+from hexapod_kinematics.dynamics.closed_chain import ClosedChainModel
+from hexapod_kinematics.geometry import LegInertia, RigidBodyInertia, load_preset
 from hexapod_kinematics.guard import (
     INPUT,
     LAYERS,
@@ -146,7 +149,6 @@ def reference_margins(cfg: GuardConfig, P, Rs, Ws=None, Wds=None, rates=True) ->
         m[:, 38:44] = cfg.leg_force_max - np.abs(tau)
     if rates and 'actuator_limits' in cfg.enabled:
         V, Om = Ws[:, :3], Ws[:, 3:]
-        aC, al = Wds[:, :3], Wds[:, 3:]
         vB = V[:, None, :] + np.cross(Om[:, None, :], b)
         rd = np.einsum('nij,nj->ni', J, Ws)
         nd = (vB - rd[:, :, None] * n) / rho[:, :, None]
@@ -154,21 +156,27 @@ def reference_margins(cfg: GuardConfig, P, Rs, Ws=None, Wds=None, rates=True) ->
         rdd = np.einsum('nij,nj->ni', J, Wds) + np.einsum('nij,nj->ni', Jd, Ws)  # eq. 5.43
         m[:, 44:50] = cfg.leg_velocity_max - np.abs(rd)
         m[:, 50:56] = cfg.leg_acceleration_max - np.abs(rdd)
-        aG = aC + np.cross(al, r) + np.cross(Om, np.cross(Om, r))
-        if not cfg.dynamic_force:
-            aG = np.zeros_like(aG)
-        Fl = cfg.mass * aG - mg - Fext
-        Iw = Rs @ cfg.inertia @ np.transpose(Rs, (0, 2, 1))
-        Iw_al = np.einsum('nij,nj->ni', Iw, al)
-        Iw_om = np.einsum('nij,nj->ni', Iw, Om)
-        if not cfg.dynamic_force:
-            Iw_al = Iw_om = np.zeros_like(Iw_al)
-        MG = Iw_al + np.cross(Om, Iw_om) - Mext + np.cross(r, Fext)  # about G
-        MC = MG + np.cross(r, Fl)
-        f = np.concatenate([Fl, MC / L], axis=1)
-        tau = np.linalg.solve(JnT, f[:, :, None])[:, :, 0]
+        # The machine's dynamics: Pinocchio's closed chain (rnea), the independent oracle.
+        model = closed_chain_of(cfg)
+        tau = np.empty((N, 6))
+        for k in range(N):
+            W = Ws[k] if cfg.dynamic_force else np.zeros(6)
+            Wd = Wds[k] if cfg.dynamic_force else np.zeros(6)
+            tau[k] = model.inverse_dynamics(P[k], Rs[k], W, Wd, cfg.external_wrench)
         m[:, 56:62] = cfg.leg_force_max - np.abs(tau)
     return m
+
+
+def closed_chain_of(cfg: GuardConfig) -> ClosedChainModel:
+    """The closed-chain model (Pinocchio) of the bodies ``cfg`` checks forces with."""
+    body = [
+        RigidBodyInertia(row[0], row[1:4].copy(), row[4:].reshape(3, 3).copy())
+        for row in cfg.bodies
+    ]
+    legs = tuple(LegInertia(body[1 + 2 * i], body[2 + 2 * i]) for i in range(6))
+    preset = dataclasses.replace(load_preset('inria_left_hand'), geometry=cfg.geometry)
+    zero = RigidBodyInertia(0.0, np.zeros(3), np.zeros((3, 3)))
+    return ClosedChainModel(preset, platform=body[0], payload=zero, legs=legs, gravity=cfg.gravity)
 
 
 # ----------------------------------------------------------------------------- local paths
@@ -803,3 +811,53 @@ def test_wrong_frame_is_rejected(configs):
     assert res.layer == INPUT and "frame_id 'world'" in res.describe()
     ok = would_accept(cfg, (cfg.geometry.home_position, [0, 0, 0, 1]), frame_id='hexapod_base')
     assert ok.accepted
+
+
+# ----------------------------------------------------------------------------- assembly modes
+
+
+def test_validation_reports_the_assembly_mode_separation_and_it_is_sound(configs):
+    """Every verdict carries the certified separation from the other assembly modes (reported,
+    never a reason to reject); with mode_distance the true distance by homotopy, which the
+    certified bound never exceeds."""
+    cfg = configs['left_hand']
+    h = cfg.geometry.home_position
+    path = GeneralPath(h, np.eye(3), [0.01, 0, 0], [0, 0, 0.5], 1.0, A=0.005)
+    res = validate_path(cfg, path, mode_distance=True)
+    assert res.accepted
+    m = res.assembly_mode
+    assert 0.0 < m.certified < 1e-2 and 0.0 <= m.time <= 1.0
+    np.testing.assert_allclose(np.linalg.norm(m.quaternion), 1.0)
+    times = [t for t, _ in m.nearest]
+    assert times[0] == 0.0 and times[-1] == 1.0
+    for _, d in m.nearest:
+        assert m.certified < d < 10.0
+    keys = dict(res.as_key_values())
+    assert keys['assembly_mode_separation'].startswith('sampled; certified >= ')
+    assert 'nearest other real mode (homotopy)' in keys['assembly_mode_separation']
+    assert 'assembly-mode separation >=' in res.describe()
+    # the default is the cheap bound only, and the same bound
+    fast = validate_path(cfg, path)
+    assert fast.assembly_mode.nearest == () and fast.assembly_mode.certified == m.certified
+
+
+def test_assembly_mode_margin_falls_toward_a_singular_pose(configs):
+    """The left hand is singular at a torsion of -90 deg (two modes meet there): the certified
+    separation falls as the pose turns toward it and is 0 at it; the pose is rejected by the
+    other layers, not by this margin."""
+    cfg = configs['left_hand']
+    h = cfg.geometry.home_position
+    bounds = []
+    for deg in (0.0, -45.0, -80.0, -89.0, -90.0):
+        R = exp_so3(np.array([0.0, 0.0, math.radians(deg)]))
+        res = validate_pose(cfg, h, R)
+        bounds.append(res.assembly_mode.certified)
+    assert all(a > b for a, b in itertools.pairwise(bounds))
+    assert bounds[-1] < 1e-6 * bounds[0]
+    assert validate_pose(cfg, h, np.eye(3)).accepted
+
+
+def test_rejected_input_has_no_assembly_mode_margin(configs):
+    res = validate_pose(configs['left_hand'], np.array([np.nan, 0, 0.5]), np.eye(3))
+    assert res.layer == INPUT and res.assembly_mode is None
+    assert 'assembly_mode_separation' not in dict(res.as_key_values())

@@ -47,6 +47,15 @@ class PlannerConfig:
     """The robot preset for the guard's validator (None: commands are not validated)."""
 
 
+@dataclasses.dataclass(frozen=True)
+class PlannedVerdict:
+    """What the node reports of the guard's verdict on a path planned in the worker."""
+
+    accepted: bool
+    reason: str = ''
+    peak_leg_force: float | None = None
+
+
 @dataclasses.dataclass
 class Plan:
     """A command's answer: accepted or not with the reason, the path to follow (a mapped
@@ -58,6 +67,7 @@ class Plan:
     duration: float
     path: object | None = None
     seconds: float = 0.0
+    verdict: PlannedVerdict | None = None
 
 
 def make_handler(config: PlannerConfig):
@@ -91,6 +101,9 @@ def make_handler(config: PlannerConfig):
         max_waypoints=config.max_waypoints,
         reach=config.reach,
     )
+    # the first plan and validation in a process load the compiled kernels (seconds): now
+    near = home + np.array([1e-4, 0.0, 0.0])
+    gen.plan('pose', gen.start_state(0.0), (near, [0.0, 0.0, 0.0, 1.0]))
     directory = Path(tempfile.mkdtemp(prefix='hexapod-plans-', dir=_shm()))
     atexit.register(shutil.rmtree, directory, ignore_errors=True)
     counter = [0]
@@ -112,6 +125,14 @@ def make_handler(config: PlannerConfig):
             command = payload
         result: CommandResult = gen.plan(kind, start, command)
         answer = _answer(result.accepted, result.reason, result.duration, t0)
+        verdict = result.verdict
+        if verdict is not None:
+            peak = getattr(verdict, 'peak_leg_force', None)
+            answer['verdict'] = (
+                bool(getattr(verdict, 'accepted', result.accepted)),
+                str(getattr(verdict, 'reason', '') or ''),
+                None if peak is None else float(peak),
+            )
         if result.accepted and kind == 'waypoints':
             counter[0] += 1
             files = {}
@@ -153,7 +174,15 @@ def _mapped(_key, answer: dict) -> Plan:
         path = MappedWaypointPath(
             arrays['knots'], arrays['coefficients'], arrays['positions'], arrays['rotations']
         )
-    return Plan(answer['accepted'], answer['reason'], answer['duration'], path, answer['seconds'])
+    verdict = answer.get('verdict')
+    return Plan(
+        answer['accepted'],
+        answer['reason'],
+        answer['duration'],
+        path,
+        answer['seconds'],
+        None if verdict is None else PlannedVerdict(*verdict),
+    )
 
 
 class CommandPlanner:
@@ -171,6 +200,10 @@ class CommandPlanner:
     @property
     def busy(self) -> bool:
         return self.offload.in_flight > 0
+
+    def start(self) -> None:
+        """Start the worker now (it warms up while the graph starts), not on the first command."""
+        self.offload.start()
 
     def submit(self, key, kind: str, start: PathSample, payload) -> None:
         state = (start.position, start.rotation, start.twist, start.acceleration)

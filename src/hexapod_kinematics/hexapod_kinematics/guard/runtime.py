@@ -22,22 +22,31 @@ moving at ≤ u_i = ‖V₀‖ + ‖Ω₀‖|CB_i| along the brake, |ρ̈_i| ≤
 ‖V₀‖T/2 and angle ‖Ω₀‖T/2 of the start, which the braking band covered, so the position-dependent
 layers hold throughout. Not guaranteed by construction, but checked on every braking output and
 reported in ``GuardState.output_ok``: the leg velocity bound (|ρ̇_i| ≤ σ̇·|ρ̇_i(0)| up to the
-rotation of n_i during the brake) and the leg forces of the rigid-body model while decelerating.
+rotation of n_i during the brake) and the leg forces of the machine's dynamics while decelerating.
 
 Other checks on references: input sanity (finite, proper rotation, time not running backwards)
 and continuity with the last passed reference (a pose jump beyond 1.5 × speed × Δt plus
-``jump_*_tolerance`` is a fault: passing it would be a jump in the output).
+``jump_*_tolerance`` is a fault: passing it would be a jump in the output). One jump is not a
+fault: to a reference at rest at the measured pose (within ``resume_*_tolerance``), which is how
+the reference restarts where the platform is after a controller hold (the platform did not
+follow the reference while its legs were held; joining it where it is moves nothing).
 
 Caveats: the brake starts at the last passed reference's own time stamp, so the first braking
 output continues that reference's motion over the gap to the current time (at a regular control
 rate the gap is one period). A reference that decelerates into a limit harder than the guard's
 brake (η·leg_acceleration_max) would is refused although it would have stopped in time: a
-conservative false stop, not a safety gap. Leg inertia is not in the force estimate.
+conservative false stop, not a safety gap. The leg forces are the machine's dynamics (the closed
+chain, leg inertia included: ``layers`` item 6).
+
+An estimate the observer refused (its certificate could not exclude another assembly mode, so
+the measured pose is not known: ``update(..., estimate_fault=why)``) is a fault too: the guard
+stops, source ``observer``.
 
 Faults latch. ``reset(t)`` is accepted only once the platform is at rest on the hold pose and the
 condition has cleared: the hold pose is inside every layer, the last measured pose (if any) is
-outside its stop band, and the latest reference received since the fault passes every layer, is at
-rest (within ``resume_*_tolerance``) and coincides with the hold pose (so resuming cannot jump).
+outside its stop band, the observer certifies its estimate again, and the latest reference
+received since the fault passes every layer, is at rest (within ``resume_*_tolerance``) and
+coincides with the hold pose (so resuming cannot jump).
 """
 
 from __future__ import annotations
@@ -76,7 +85,8 @@ STOPPED = 'stopped'
 class Fault:
     """Why the guard stopped. source: 'reference' (a layer violated), 'stop_band' (a reference
     whose brake would not stay inside a layer), 'measured' (the measured pose in its stop band),
-    'continuity' (a reference that jumps), 'input' (malformed reference or time)."""
+    'continuity' (a reference that jumps), 'input' (malformed reference or time), 'observer'
+    (the pose estimate was refused by its certificate)."""
 
     source: str
     layer: str
@@ -199,6 +209,7 @@ class RuntimeGuard:
         self._ref_since_fault: tuple[float, PathSample, bool, str] | None = None
         self._measured_ok = True
         self._measured_reason = ''
+        self._estimate_fault = ''
         if initial is not None:
             p, R, _, _ = _as_arrays(initial)
             status, first_v, _ = self._ev.runtime_check(p, R, self._zero6, self._zero6)
@@ -292,6 +303,29 @@ class RuntimeGuard:
             return f'reference jumps {math.degrees(dang):.3f} deg in {dt:.4g} s'
         return None
 
+    def _at_measured(self, p, R, W, measured) -> bool:
+        """Is the reference (p, R, W) at rest at the measured pose?"""
+        if measured is None:
+            return False
+        if isinstance(measured, PathSample):
+            mp, mR = measured.position, measured.rotation
+        else:
+            mp, mR = measured
+        try:
+            mp = np.asarray(mp, dtype=float).reshape(3)
+            mR = as_rotation(mR)
+        except (TypeError, ValueError):
+            return False
+        c = self.config
+        if (
+            float(np.linalg.norm(W[:3])) > c.resume_speed_tolerance
+            or float(np.linalg.norm(W[3:])) > c.resume_rate_tolerance
+        ):
+            return False
+        if float(np.linalg.norm(p - mp)) > c.resume_position_tolerance:
+            return False
+        return rotation_angle_between(mR, R) <= c.resume_angle_tolerance
+
     def _start_brake(self, t: float) -> None:
         last = self._last
         self._mode = BRAKING
@@ -321,12 +355,18 @@ class RuntimeGuard:
 
     # ------------------------------------------------------------------ the cycle
     def update(
-        self, t: float, reference: PathSample | None = None, measured_pose=None
+        self,
+        t: float,
+        reference: PathSample | None = None,
+        measured_pose=None,
+        estimate_fault: str | None = None,
     ) -> tuple[PathSample | None, GuardState]:
         """One guard cycle at time ``t`` (s).
 
         ``reference``: the trajectory's PathSample for time ``t`` (or None if none arrived);
-        ``measured_pose``: (position, quaternion or rotation) or a PathSample, the observer's pose.
+        ``measured_pose``: (position, quaternion or rotation) or a PathSample, the observer's pose;
+        ``estimate_fault``: why the observer refused its latest estimate (None or '' while it
+        certifies them): a fault, and a condition ``reset`` waits on.
         Returns (safe_reference, state): the reference itself while passing; the braking or hold
         sample at ``t`` while braking or stopped; None when there is nothing new to send (no
         reference while passing, or no safe pose known yet).
@@ -346,6 +386,15 @@ class RuntimeGuard:
             )
             t = self._t_prev if math.isfinite(self._t_prev) else 0.0
         self._t_prev = t
+
+        self._estimate_fault = estimate_fault or ''
+        if self._estimate_fault:
+            fault = fault or Fault.input(
+                'pose_estimate',
+                t,
+                f'pose estimate refused by the observer: {self._estimate_fault}',
+                source='observer',
+            )
 
         measured_report = None
         if measured_pose is not None:
@@ -401,6 +450,8 @@ class RuntimeGuard:
                 else:
                     f = None
                     jump = self._continuity(t, p, R, W) if self._mode == PASSING else None
+                    if jump is not None and self._at_measured(p, R, W, measured_pose):
+                        jump = None  # the reference restarts at rest where the platform is
                     if jump is not None:
                         f = Fault.input('reference', t, jump, source='continuity')
                         ref_reason = jump
@@ -429,6 +480,40 @@ class RuntimeGuard:
             return reference, self._state(t, report, measured_report, True)
         return None, self._state(t, report, measured_report, True)
 
+    def try_pass(self, t: float, p, R, W, Wd, measured_pose=None) -> bool:
+        """The loop's fast path: pass the reference (p, R, W, Wd: float64 arrays of shapes (3,),
+        (3, 3), (6,), (6,)) at time ``t`` if ``update`` would pass it with nothing to report,
+        and return True, with the guard's state exactly as ``update`` would leave it. Otherwise
+        change nothing and return False: the caller then runs ``update``, which decides (and
+        says) what is wrong. Only the checks, none of the reports: ~20 µs instead of ~50.
+
+        ``measured_pose``: (position (3,), rotation (3, 3)) float64 arrays, or None."""
+        if self._mode != PASSING or self._fault is not None:
+            return False
+        if not t >= self._t_prev or not math.isfinite(t):  # NaN fails the first test
+            return False
+        ev = self._ev
+        if measured_pose is not None:
+            mp, mR = measured_pose
+            status = ev.check_into(
+                mp, mR, self._zero6, self._zero6, False, self._measured_m, self._measured_aux
+            )
+            if status != kn.S_OK or (self._measured_m < self.config.measured_stop_band).any():
+                return False
+        status, first_v, first_band = ev.runtime_check(p, R, W, Wd)
+        if status != kn.S_OK or first_v >= 0 or first_band >= 0:
+            return False
+        if self._continuity(t, p, R, W) is not None:
+            return False
+        self._t_prev = t
+        if measured_pose is not None:
+            self._measured_ok = True
+            self._measured_reason = ''
+        self._last = PathSample(p, R, W, Wd)
+        self._last_t = t
+        self._last_brake_time = float(ev.aux[kn.X_BRAKE_TIME])
+        return True
+
     def reset(self, t: float) -> tuple[bool, str]:
         """Clear the latched fault if the condition has cleared (module docstring).
 
@@ -456,6 +541,12 @@ class RuntimeGuard:
                 return False, f'the hold pose is not safe: {rep.describe()}'
         if not self._measured_ok:
             return False, f'condition not cleared: {self._measured_reason}'
+        if self._estimate_fault:
+            return (
+                False,
+                f'condition not cleared: the observer refuses its estimate '
+                f'({self._estimate_fault})',
+            )
         if self._ref_since_fault is None:
             return False, 'no reference received since the fault: send one at the hold pose'
         t_ref, ref, ok, reason = self._ref_since_fault

@@ -15,11 +15,17 @@ given that ``path.speed_bound`` is a true bound and ``path.sample`` returns the 
   min m ≥ (m(t_k) + m(t_k+1) − L Δt)/2. An interval whose bound is below the stop band is bisected
   (adaptive refinement) until it is certified, a sample violates, or Δt < ``min_dt`` (then the
   path is rejected as *uncertified*: conservative). A violation is located to ``time_tolerance``.
-* **Checked at samples only**: leg acceleration and the leg forces of the rigid-body model (they
-  depend on the path's acceleration and jerk, which the speed bound does not bound), and the leg
-  velocity unless v̄ + ω̄|CB_i| ≤ leg_velocity_max (then certified by the speed bound alone).
-  Samples are at most ``validation_dt`` apart (default 10 ms; coarser only for paths longer than
-  ``max_samples``/8 × ``validation_dt``) and denser where refined. A path needing more than
+* **Checked at samples only**: leg acceleration and the leg forces of the machine's dynamic model
+  (the closed chain of ``hexapod_kinematics.dynamics``, leg inertia included: the model the
+  controller and the plant use; they depend on the path's acceleration and jerk, which the speed
+  bound does not bound), and the leg velocity unless v̄ + ω̄|CB_i| ≤ leg_velocity_max (then
+  certified by the speed bound alone). Samples are at most ``validation_dt`` apart (default
+  10 ms; coarser only for paths longer than ``max_samples``/8 × ``validation_dt``) and denser
+  where refined; around every sampled peak of the leg forces (the path's largest, within
+  ``PEAK_BAND`` of it, and every leg's within ``PEAK_BAND`` of its limit) the samples are refined
+  to ``peak_dt`` (default 0.5 ms), so the reported ``peak_leg_force`` is the force the plant
+  applies along the reference to within ~1 % (a corner of the acceleration profile moves the
+  force by at most its slope × peak_dt/2 between samples). A path needing more than
   ``max_samples`` samples is rejected as uncertified.
 * The straight-segment results are exact for the declared segment; that the path follows it is
   checked at the samples (to ``path_tolerance``), not between them. The first violation time of
@@ -28,6 +34,11 @@ given that ``path.speed_bound`` is a true bound and ``path.sample`` returns the 
 * The path's self-description is checked at every sample: finite values, unit rotations, speeds
   within the declared bound, straight segments on their line (a straight segment whose samples
   leave the line is verified as a general segment instead, and a note says so).
+
+Reported, not checked: how close the path comes to a change of assembly mode
+(``AssemblyModeMargin``): the smallest, over the samples, of a certified lower bound on the
+distance to any other real solution of the direct kinematics (the Kantorovich radius of
+``certification``), and on request the true distance by homotopy at a few samples.
 
 Malformed input (NaN/Inf, non-unit quaternions, absurd or inconsistent times, a sample that raises)
 is rejected with layer ``input`` and a reason; no exception escapes ``validate_path``,
@@ -42,6 +53,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from hexapod_kinematics.certification import separation_bound_batch
 from hexapod_kinematics.guard import kernel as kn
 from hexapod_kinematics.guard.config import (
     INPUT,
@@ -127,8 +139,44 @@ class LayerSummary:
 
 
 @dataclasses.dataclass(frozen=True)
+class AssemblyModeMargin:
+    """How close a path comes to a change of assembly mode: a reported margin, not a check.
+
+    certified : the smallest, over the validation samples, of a certified lower bound on the
+    distance from the pose to any *other* real solution of the direct kinematics with the same
+    leg lengths (``certification.separation_bound_batch``: the Kantorovich radius of the pose;
+    chart ∞-norm max(‖Δp‖∞ m, ‖Δθ‖∞ rad)); it goes to 0 where two modes meet (a singularity of
+    J⁻¹). Sound but conservative: near the left hand's home pose it is ~2e-4 for a true distance
+    of ~1. time, position (3,) m, quaternion (4,) (x, y, z, w): where that minimum is.
+    nearest : ((time s, distance), ...) the true distance to the nearest other real mode
+    (``assembly_modes.nearest_other_mode``, a complete homotopy solve, ~0.1 s each) at the start,
+    the end and the worst sample, when asked for (``mode_distance=True``); else empty.
+    """
+
+    certified: float
+    time: float
+    position: np.ndarray
+    quaternion: np.ndarray
+    nearest: tuple[tuple[float, float], ...] = ()
+
+    def describe(self) -> str:
+        text = (
+            f'sampled; certified >= {self.certified:.3g} (m, rad; Kantorovich radius, '
+            f'inf-norm of (dp, dtheta)) at t={self.time:.4f} s'
+        )
+        if self.nearest:
+            text += '; nearest other real mode (homotopy): ' + ', '.join(
+                f'{d:.4g} at t={t:.4f} s' for t, d in self.nearest
+            )
+        return text
+
+
+@dataclasses.dataclass(frozen=True)
 class ValidationResult:
-    """Verdict of ``validate_path`` / ``validate_pose`` / ``would_accept``."""
+    """Verdict of ``validate_path`` / ``validate_pose`` / ``would_accept``.
+
+    assembly_mode : how close the path comes to another assembly mode (``AssemblyModeMargin``);
+    None for malformed input."""
 
     accepted: bool
     violation: Violation | None
@@ -136,6 +184,12 @@ class ValidationResult:
     duration: float
     n_samples: int
     notes: tuple[str, ...] = ()
+    assembly_mode: AssemblyModeMargin | None = None
+    peak_leg_force: float = math.nan
+    """N: the largest |leg force| of the machine's dynamic model over the samples (refined around
+    the peaks; NaN when the rates are not checked)."""
+    peak_leg_force_time: float = math.nan
+    """s from the path start of ``peak_leg_force``."""
 
     @property
     def layer(self) -> str | None:
@@ -160,7 +214,13 @@ class ValidationResult:
             for s in self.layers
             if math.isfinite(s.min_margin)
         ]
-        return f'accepted ({self.n_samples} samples); min margins: ' + ', '.join(parts)
+        text = f'accepted ({self.n_samples} samples); min margins: ' + ', '.join(parts)
+        if self.assembly_mode is not None:
+            text += f'; assembly-mode separation >= {self.assembly_mode.certified:.3g} (certified)'
+        if math.isfinite(self.peak_leg_force):
+            t = self.peak_leg_force_time
+            text += f'; peak leg force {self.peak_leg_force:.3f} N at t={t:.4f} s'
+        return text
 
     def as_key_values(self) -> list[tuple[str, str]]:
         """(key, value) strings for a diagnostic_msgs/DiagnosticStatus."""
@@ -170,6 +230,7 @@ class ValidationResult:
             ('bitmask', str(self.bitmask)),
             ('duration_s', f'{self.duration:.6g}'),
             ('samples', str(self.n_samples)),
+            ('peak_leg_force_n', f'{self.peak_leg_force:.6g}'),
         ]
         for s in self.layers:
             lb = (
@@ -185,6 +246,8 @@ class ValidationResult:
                     f'({s.label}, t={s.time:.4f} s){lb}',
                 )
             )
+        if self.assembly_mode is not None:
+            out.append(('assembly_mode_separation', self.assembly_mode.describe()))
         out.extend((f'note_{i}', n) for i, n in enumerate(self.notes))
         return out
 
@@ -411,6 +474,30 @@ def _time_of_lambda(path, seg: _Segment, lam: float) -> float:
     return hi
 
 
+def assembly_mode_margin(
+    config: GuardConfig, T: np.ndarray, P: np.ndarray, Rs: np.ndarray, mode_distance: bool
+) -> AssemblyModeMargin:
+    """The ``AssemblyModeMargin`` of the samples (times T (N,), poses P (N, 3), Rs (N, 3, 3)).
+
+    Why this proxy: a complete solve per sample (~0.1 s) is too slow for validation, and the
+    Kantorovich radius is cheap (vectorised, ~7 µs a sample) and sound: no other real mode lies
+    within it (``certification``). ``mode_distance``: also the true distance by homotopy at the
+    start, the end and the worst sample."""
+    bound = separation_bound_batch(config.geometry, P, Rs)
+    j = int(np.argmin(bound))
+    nearest: tuple[tuple[float, float], ...] = ()
+    if mode_distance:
+        from hexapod_kinematics.assembly_modes import nearest_other_mode
+
+        nearest = tuple(
+            (float(T[k]), nearest_other_mode(config.geometry, P[k], Rs[k])[0])
+            for k in sorted({0, j, T.size - 1})
+        )
+    return AssemblyModeMargin(
+        float(bound[j]), float(T[j]), P[j].copy(), matrix_to_quaternion(Rs[j]), nearest
+    )
+
+
 def validate_path(
     config: GuardConfig,
     path,
@@ -418,6 +505,7 @@ def validate_path(
     start_pose=None,
     check_rates: bool = True,
     evaluator: Evaluator | None = None,
+    mode_distance: bool = False,
 ) -> ValidationResult:
     """Verify the whole ``path`` (a ``hexapod_kinematics.path.Path``) against every enabled layer.
 
@@ -425,20 +513,24 @@ def validate_path(
     start there (within ``jump_position_tolerance``/``jump_angle_tolerance``).
     ``check_rates=False``: skip the velocity/acceleration/force-along-the-reference checks (a
     geometric path without a time law). The guarantees are listed in the module docstring.
-    Never raises on bad input.
+    The result also reports how close the path comes to another assembly mode
+    (``ValidationResult.assembly_mode``; ``mode_distance=True`` adds the true distance at the
+    start, the end and the worst sample, ~0.1 s each). Never raises on bad input.
     """
     ev = evaluator if evaluator is not None else Evaluator(config)
     duration = 0.0
     try:
         duration = _finite_float(path.duration, 'path.duration')
-        return _validate(config, path, duration, start_pose, check_rates, ev)
+        return _validate(config, path, duration, start_pose, check_rates, ev, mode_distance)
     except _RejectError as rej:
         return _input_result(rej.reason, rej.time, duration)
     except Exception as exc:  # nothing escapes: a malformed path is an input rejection
         return _input_result(f'path is malformed: {type(exc).__name__}: {exc}', 0.0, duration)
 
 
-def _validate(config, path, duration, start_pose, check_rates, ev) -> ValidationResult:
+def _validate(
+    config, path, duration, start_pose, check_rates, ev, mode_distance=False
+) -> ValidationResult:
     if duration < 0.0:
         raise _RejectError(f'path.duration is negative: {duration} s')
     if duration > config.max_duration:
@@ -523,6 +615,23 @@ def _validate(config, path, duration, start_pose, check_rates, ev) -> Validation
                 LB[:, vs] = np.maximum(LB[:, vs], vel_bound)
         return LB
 
+    # Refine around the leg-force peaks (sampled only): the largest, and those near a limit.
+    if check_rates and 'actuator_limits' in config.enabled and T.size > 2:
+        while True:
+            refine = _force_peaks(config, T, AUX)
+            if refine.size == 0:
+                break
+            if T.size + refine.size > config.max_samples:
+                notes.append(f'sample budget ({config.max_samples}) exhausted at the force peaks')
+                break
+            t_new = 0.5 * (T[refine] + T[refine + 1])
+            P_n, R_n, M_n, A_n = sampler.sample(t_new)
+            order = np.argsort(np.concatenate([T, t_new]), kind='stable')
+            T = np.concatenate([T, t_new])[order]
+            P = np.concatenate([P, P_n])[order]
+            Rs = np.concatenate([Rs, R_n])[order]
+            M = np.concatenate([M, M_n])[order]
+            AUX = np.concatenate([AUX, A_n])[order]
     first_stuck = None
     while True:
         LB = lower_bounds(T, M, AUX)
@@ -560,6 +669,12 @@ def _validate(config, path, duration, start_pose, check_rates, ev) -> Validation
         Rs = np.concatenate([Rs, R_n])[order]
         M = np.concatenate([M, M_n])[order]
         AUX = np.concatenate([AUX, A_n])[order]
+
+    peak, peak_time = math.nan, math.nan
+    if check_rates and 'actuator_limits' in config.enabled:
+        forces = np.abs(AUX[:, kn.X_TAU_DYNAMIC : kn.X_TAU_DYNAMIC + 6]).max(axis=1)
+        j = int(np.argmax(forces))
+        peak, peak_time = float(forces[j]), float(T[j])
 
     N = T.size
     bad = np.nonzero((thr > M).any(axis=1))[0]
@@ -677,6 +792,11 @@ def _validate(config, path, duration, start_pose, check_rates, ev) -> Validation
                 lower_label,
             )
         )
+    try:  # a reported margin: it never decides, and its failure never rejects the path
+        margin = assembly_mode_margin(config, T, P, Rs, mode_distance)
+    except Exception as exc:  # pragma: no cover - defensive
+        margin = None
+        notes.append(f'assembly-mode margin not computed: {type(exc).__name__}: {exc}')
     return ValidationResult(
         accepted=violation is None,
         violation=violation,
@@ -684,7 +804,40 @@ def _validate(config, path, duration, start_pose, check_rates, ev) -> Validation
         duration=duration,
         n_samples=int(N),
         notes=tuple(notes),
+        assembly_mode=margin,
+        peak_leg_force=peak,
+        peak_leg_force_time=peak_time,
     )
+
+
+PEAK_BAND = 0.1
+"""Fraction: the force peaks ``validate_path`` refines are within this of the path's largest,
+or of the leg's limit."""
+
+
+def _force_peaks(config: GuardConfig, T: np.ndarray, AUX: np.ndarray) -> np.ndarray:
+    """Indices j of the intervals [T[j], T[j+1]] to bisect next: both sides of every sampled local
+    maximum of |τ_i| that is within ``PEAK_BAND`` of the path's largest leg force or of the leg's
+    limit, while the interval is longer than ``config.peak_dt``."""
+    tau = np.abs(AUX[:, kn.X_TAU_DYNAMIC : kn.X_TAU_DYNAMIC + 6])
+    if not np.all(np.isfinite(tau)):
+        return np.zeros(0, dtype=np.int64)
+    top = float(tau.max())
+    limit = config.leg_force_max
+    left = np.concatenate([np.full((1, 6), -np.inf), tau[:-1]])
+    right = np.concatenate([tau[1:], np.full((1, 6), -np.inf)])
+    local = (tau > left) & (tau >= right)  # a plateau counts once, at its start
+    relevant = (tau >= (1.0 - PEAK_BAND) * top) | (tau >= (1.0 - PEAK_BAND) * limit)
+    rows = np.unique(np.nonzero(local & relevant)[0])
+    dt = np.diff(T)
+    wide = dt > config.peak_dt
+    out = set()
+    for j in rows:
+        if j > 0 and wide[j - 1]:
+            out.add(int(j - 1))
+        if j < dt.size and wide[j]:
+            out.add(int(j))
+    return np.array(sorted(out), dtype=np.int64)
 
 
 class GeodesicPath:
@@ -800,7 +953,10 @@ def validate_pose(
                     f'{w.check} {w.label}',
                 )
             )
-    return ValidationResult(violation is None, violation, tuple(summaries), 0.0, 1)
+    margin = assembly_mode_margin(config, np.zeros(1), p[None], R[None], False)
+    return ValidationResult(
+        violation is None, violation, tuple(summaries), 0.0, 1, assembly_mode=margin
+    )
 
 
 def would_accept(
@@ -810,6 +966,7 @@ def would_accept(
     current_pose=None,
     frame_id: str | None = None,
     evaluator: Evaluator | None = None,
+    mode_distance: bool = False,
 ) -> ValidationResult:
     """Would this move be accepted? Answered without side effects (PI's ``VMO?``, peers.md §2.1).
 
@@ -827,7 +984,13 @@ def would_accept(
                 f'frame_id {frame_id!r} is not the base frame {config.base_frame_id!r}'
             )
         if hasattr(request, 'sample') and hasattr(request, 'segments'):
-            return validate_path(config, request, start_pose=current_pose, evaluator=evaluator)
+            return validate_path(
+                config,
+                request,
+                start_pose=current_pose,
+                evaluator=evaluator,
+                mode_distance=mode_distance,
+            )
         if isinstance(request, PathSample):
             target = (request.position, request.rotation)
         else:
@@ -854,12 +1017,19 @@ def would_accept(
         start = validate_pose(config, p0, R0, evaluator=ev)
         if not start.accepted and start.layer == INPUT:
             return start
-        return validate_path(config, GeodesicPath(p0, R0, p1, R1), check_rates=False, evaluator=ev)
+        return validate_path(
+            config,
+            GeodesicPath(p0, R0, p1, R1),
+            check_rates=False,
+            evaluator=ev,
+            mode_distance=mode_distance,
+        )
     except Exception as exc:  # nothing escapes the validate API
         return _input_result(f'{type(exc).__name__}: {exc}')
 
 
 __all__ = [
+    'AssemblyModeMargin',
     'GeodesicPath',
     'LayerSummary',
     'ValidationResult',
@@ -877,6 +1047,9 @@ def query_handler(preset):
     costs 4-13 ms, its first one seconds of compilation, which must not stall the loop). The
     dict holds what the node's status needs: accepted, reason, layer, bitmask, key_values."""
     config = GuardConfig.from_preset(preset)
+    g = preset.geometry
+    home = (g.home_position, g.home_rotation)  # the first query loads compiled kernels: now
+    would_accept(config, home, current_pose=home, frame_id='hexapod_base')
 
     def handle(request) -> dict:
         p, R, current_pose, frame_id = request

@@ -13,6 +13,13 @@ it only once the condition has cleared. ``guard/validate`` (PoseStamped in) answ
 to this pose from the current reference be accepted?" on ``guard/validation`` (DiagnosticStatus),
 without moving, like PI's ``VMO?``; each query is answered, in order, by a process of its own
 (``ros.offload``: 4-13 ms a query, never on the loop's thread), at most ``MAX_QUERIES`` waiting.
+
+A controller hold (``controller/status``) is reported on ``guard/state`` (``controller``, WARN)
+while it lasts: the platform does not follow the reference then. The reference that restarts
+at rest at the measured pose when the controller resumes passes the continuity check
+(``RuntimeGuard``). ``observer/status``: an estimate the observer withholds because its
+certificate refused it (reason ``uncertified``) stops the guard (source
+``observer``) until the observer certifies again and ``guard/reset`` is called.
 """
 
 from __future__ import annotations
@@ -77,6 +84,7 @@ class GuardNode(Node):
             )
         )
         self.measured = None  # (stamp, p, R)
+        self.estimate_fault = ''  # why the observer refuses its estimate ('' while certified)
         self.last_reference_ns = 0
         self.reference_pose = (g.home_position, g.home_rotation)
         self.last_state_ns = -(1 << 62)
@@ -108,8 +116,16 @@ class GuardNode(Node):
         self.queries = Offload(
             'hexapod_kinematics.guard.validate:query_handler', preset, name='guard-validate'
         )
+        self.queries.start()  # it loads the compiled kernels while the graph starts
         self.create_subscription(
             PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS, raw=True
+        )
+        self.controller_hold = ''  # the controller's hold, as its status says
+        self.create_subscription(
+            DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS
+        )
+        self.create_subscription(
+            DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS
         )
         self.create_service(Trigger, 'guard/reset', self.on_reset)
 
@@ -120,18 +136,24 @@ class GuardNode(Node):
             return  # the observer reports its own failures
         self.measured = (stamp, p, R)
 
+    def on_observer_status(self, msg: DiagnosticStatus) -> None:
+        values = cv.status_values(msg)
+        if msg.level == DiagnosticStatus.ERROR and values.get('reason') == 'uncertified':
+            self.estimate_fault = msg.message
+        elif values.get('estimate') == 'published':
+            self.estimate_fault = ''
+
     def on_reference(self, data: bytes) -> None:
         if self.queries.in_flight:  # the answers to guard/validate, on the loop's clock
             self._answer_queries()
         try:
             stamp, p, R, twist, accel = cv.reference_from_cdr(data)
-            sample = PathSample(p, R, twist, accel)
         except cv.MessageError as exc:
             # A malformed reference is an input fault: the guard brakes from the last safe one.
             self.log('error', f'malformed reference: {exc}')
             stamp = self.last_reference_ns + self.period_ns
             nan = np.full(6, np.nan)
-            sample = PathSample(nan[:3], np.full((3, 3), np.nan), nan, nan)
+            p, R, twist, accel = nan[:3], np.full((3, 3), np.nan), nan, nan
         again = self.answers.recall(stamp)
         if again is not None:  # a repeated tick: the same answer again
             self.pub.publish(again)
@@ -140,28 +162,52 @@ class GuardNode(Node):
         measured = None
         if self.measured is not None and self.measured[0] <= stamp:
             measured = (self.measured[1], self.measured[2])
-        safe, state = self.guard.update(stamp * 1e-9, sample, measured)
+        # Most ticks: the reference passes and there is nothing to report (the fast path, the
+        # same decision and state as update()); the state's ticks and anything else: update().
+        fast = not self.estimate_fault and stamp - self.last_state_ns < self.state_period_ns
+        if fast and self.guard.try_pass(stamp * 1e-9, p, R, twist, accel, measured):
+            self._send(stamp, p, R, twist, accel)
+            self.passed += 1
+            return
+        safe, state = self.guard.update(
+            stamp * 1e-9, PathSample(p, R, twist, accel), measured, self.estimate_fault
+        )
         if safe is not None:
-            data = self.writer.reference_bytes(
-                stamp, safe.position, safe.rotation, safe.twist, safe.acceleration
-            )
-            self.pub.publish(data)
-            self.answers.remember(stamp, data)
-            self.reference_pose = (safe.position, safe.rotation)
+            self._send(stamp, safe.position, safe.rotation, safe.twist, safe.acceleration)
             if state.mode == 'passing':
                 self.passed += 1
             else:
                 self.substituted += 1
-        signature = (state.mode, state.latched, state.fault)
+        signature = (state.mode, state.latched, state.fault, self.controller_hold)
         if signature != self.last_signature or stamp - self.last_state_ns >= self.state_period_ns:
             if state.fault is not None and signature != self.last_signature:
                 self.get_logger().error(f'guard stop: {state.fault.message}')
             self._publish_state(stamp, state)
             self.last_signature = signature
 
+    def on_controller_status(self, msg: DiagnosticStatus) -> None:
+        values = cv.status_values(msg)
+        hold = ''
+        if values.get('mode') == 'hold':
+            hold = msg.message or 'hold'
+        if hold != self.controller_hold:
+            self.controller_hold = hold
+            self.last_state_ns = -(1 << 62)  # the next reference publishes guard/state
+            if hold:
+                self.get_logger().warning(f'controller holds the legs ({hold})')
+
+    def _send(self, stamp: int, p, R, twist, accel) -> None:
+        data = self.writer.reference_bytes(stamp, p, R, twist, accel)
+        self.pub.publish(data)
+        self.answers.remember(stamp, data)
+        self.reference_pose = (p, R)
+
     def _publish_state(self, stamp: int, state) -> None:
         level = 'ERROR' if state.latched else ('WARN' if state.warnings else 'OK')
         message = state.fault.message if state.fault is not None else state.mode
+        if self.controller_hold:
+            level = 'WARN' if level == 'OK' else level
+            message = f'{message}; controller {self.controller_hold}: the platform does not follow'
         summary = cv.diagnostic_status(
             'guard',
             level,
@@ -176,6 +222,7 @@ class GuardNode(Node):
                 'output_ok': state.output_ok,
                 'passed': self.passed,
                 'substituted': self.substituted,
+                'controller': self.controller_hold,
             },
         )
         statuses = [summary]

@@ -26,6 +26,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from hexapod_kinematics.geometry import PresetError
+from hexapod_kinematics.ros.graph_check import SecondGraphCheck
 from hexapod_kinematics.ros.params import ConfigError
 from hexapod_kinematics.ros.profiling import CallbackProfile
 
@@ -141,6 +142,7 @@ def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind
     nodes: list[Node] = []
     executor = profile = None
     code = 0
+    check = SecondGraphCheck()  # a live twin of these nodes: refuse (ros/graph_check.py)
     try:
         try:
             for factory in factories:
@@ -149,6 +151,7 @@ def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind
                 nodes.append(factory())
         except ValueError as exc:  # every configuration error is a ValueError subclass
             raise ConfigError(str(exc)) from None
+        check.finish(nodes)
         executor = make_executor(kind)
         for node in nodes:
             executor.add_node(node)
@@ -167,6 +170,7 @@ def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind
         print(f'[FATAL] configuration error: {exc}', file=sys.stderr, flush=True)
         code = 2
     finally:
+        check.close()
         if profile is not None:
             profile.stop()
         for node in reversed(nodes):

@@ -16,10 +16,10 @@ stdout. The first frame is ``(factory, argument)``: the worker imports ``module:
 calls it with the argument to get the handler; every further frame is ``(key, request)`` and is
 answered by ``(key, handler(request))``, in order. A handler that raises answers
 ``OffloadError(message)`` instead; the worker keeps going. The worker ignores SIGINT and SIGTERM
-(a Ctrl-C to the group stops its owner, whose ``close`` ends it) and exits when its stdin
-closes, so an owner killed with SIGKILL leaves no worker behind. A worker that dies is reported
-by ``poll`` (every request in flight answered with an ``OffloadError``) and started again on the
-next ``submit``.
+(a Ctrl-C to the group stops its owner, whose ``close`` ends it), runs at niceness +19 (the
+loop's processes come first) and exits when its stdin closes, so an owner killed with SIGKILL
+leaves no worker behind. A worker that dies is reported by ``poll`` (every request in flight
+answered with an ``OffloadError``) and started again on the next ``submit``.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ from collections.abc import Callable
 _LENGTH = struct.Struct('<Q')
 F_SETPIPE_SZ = 1031
 PIPE_SIZE = 1 << 20
+NICE = 19
+"""The worker's niceness increment: its work (plans, validations) yields the CPU to the loop."""
 
 
 class OffloadError:
@@ -134,6 +136,14 @@ class Offload:
             w.keys.append(key)
         self.in_flight += 1
         w.outbox.put((key, request))
+
+    def start(self) -> None:
+        """Start the worker now if none is running (``submit`` does it otherwise)."""
+        if self._closed:
+            raise RuntimeError(f'{self.name}: closed')
+        w = self._worker
+        if w is None or w.proc.poll() is not None:
+            self._worker = self._start()
 
     def poll(self) -> list:
         """The (key, result) pairs that have arrived (an ``OffloadError`` as the result of each
@@ -238,6 +248,8 @@ def main() -> int:
     """The worker: handler from the first frame, then answer every request (module docstring)."""
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, signal.SIG_IGN)
+    with contextlib.suppress(OSError):  # the loop's processes come first on a busy machine
+        os.nice(NICE)
     rfd, wfd = sys.stdin.fileno(), os.dup(sys.stdout.fileno())
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # a stray print must not corrupt frames
     try:

@@ -16,13 +16,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from hexapod_kinematics.geometry import (
+    DEFAULT_PRESET,
     HexapodGeometry,
     RobotPreset,
     check_home_inside_limits,
     load_preset,
 )
 
-DEFAULT_PRESET = 'inria_left_hand'
 TIMING_MODES = ('lockstep', 'realtime')
 
 

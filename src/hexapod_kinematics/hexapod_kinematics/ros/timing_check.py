@@ -24,6 +24,9 @@ from rclpy.node import Node
 from hexapod_kinematics.ros.params import ConfigError
 
 NAMES = ['timing.rate', 'timing.mode']
+HELPER_SUFFIXES = ('_sources', '_recorder')
+"""The graph's helper nodes (``ros.sources`` gates, the plant's recorder): no parameter services,
+never asked (waiting for them would delay every start by ``timeout_s``)."""
 
 
 def describe_mismatch(
@@ -90,6 +93,8 @@ class TimingCheck:
             ns = self.node.get_namespace().rstrip('/')
             for name, node_ns in self.node.get_node_names_and_namespaces():
                 if node_ns.rstrip('/') != ns or name in self.exclude:
+                    continue
+                if name.endswith(HELPER_SUFFIXES):
                     continue
                 client = self.node.create_client(GetParameters, f'{ns}/{name}/get_parameters')
                 self._pending[name] = (client, None)
