@@ -32,6 +32,7 @@ from hexapod_kinematics.assembly_modes import all_assembly_modes
 from hexapod_kinematics.direct_kinematics import DirectKinematics
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_kinematics, leg_lengths_batch
+from hexapod_kinematics.progress import Progress
 from hexapod_kinematics.rotations import (
     euler_zxz_to_matrix,
     exp_so3,
@@ -361,6 +362,7 @@ def rows(
     Pc, Rc, rhoc = workspace_poses(preset, n_cold)
     p0, R0 = P[0], Rs[0]
     table: list[dict] = []
+    progress = Progress('bench_dk', 11, 'rows')
 
     def add(
         name, ns, it, poses=None, residual=math.nan, n=None, note='', cold=None, pose_error=None
@@ -384,6 +386,7 @@ def rows(
         }
         row.update(cold or {})
         table.append(row)
+        progress.advance(detail=name)
         return row
 
     def residual_of(poses, rho_k):
@@ -600,6 +603,7 @@ def rows(
         cold=cold,
     )
 
+    progress.close()
     for row in table:
         row['ratio'] = row['median_us'] / ours['median_us']
     return table

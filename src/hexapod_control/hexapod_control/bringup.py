@@ -3,7 +3,7 @@ split in two (the machine side and the controller stack).
 
     bringup [--layout processes|composed|split] [--executor events|single] [--pin auto|none]
             [--params-file config/hexapod.yaml] [--namespace hexapod]
-            [--nodes a,b,...] [--without guard] [--set node:param=value ...]
+            [--nodes a,b,...] [--without guard] [--with foxglove] [--set node:param=value ...]
             [--respawn [--respawn-delay 0.5] [--respawn-max 5]]
 
 ``processes`` (default) is what ``ros2 run`` / ``ros2 launch`` give: one process per node, one
@@ -18,6 +18,11 @@ dk_observer, controller) composed in another, each pinned to a core of its own w
 machine has two or more (``--pin``). Either way the graph ends when the plant
 ends (its ``timing.duration``) or on SIGINT. ROS installs use ``ros2 launch hexapod_control
 hexapod.launch.py``, which reads the same node list (``hexapod_control.graph``).
+
+``--with`` adds extras (a comma list; today ``foxglove``, the live view): each runs in a process
+of its own in every layout (never on the loop's executor, so it costs the loop's thread
+nothing), starts before the loop, stops with it, and an extra that fails is reported while the
+loop goes on.
 """
 
 from __future__ import annotations
@@ -34,7 +39,14 @@ from pathlib import Path
 
 import yaml
 
-from hexapod_control.graph import DEFAULT_NAMESPACE, DEFAULT_PARAMS, GRAPH, NodeSpec, select
+from hexapod_control.graph import (
+    DEFAULT_NAMESPACE,
+    DEFAULT_PARAMS,
+    EXTRAS,
+    GRAPH,
+    NodeSpec,
+    select,
+)
 from hexapod_control.supervision import END, RESPAWN, Supervisor
 from hexapod_kinematics.geometry import PresetError, find_config_file
 from hexapod_kinematics.ros.executor import EXECUTORS, run_graph
@@ -56,7 +68,9 @@ class ProcessPlan:
 
 
 def plan_processes(layout: str, specs: tuple[NodeSpec, ...], pin: str = 'auto'):
-    """The processes of a ``processes`` or ``split`` layout."""
+    """The processes of the loop's nodes in a ``processes`` or ``split`` layout (the extras run
+    beside them: ``Extras``)."""
+    specs = tuple(s for s in specs if not s.extra)
     if layout == 'processes':
         return [ProcessPlan(s.name, (s,)) for s in specs]
     plant = tuple(s for s in specs if s.drives_time)
@@ -83,6 +97,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--namespace', default=DEFAULT_NAMESPACE)
     p.add_argument('--nodes', default=None, help='comma-separated subset of the graph')
     p.add_argument('--without', default=None, help='comma-separated nodes to leave out')
+    p.add_argument(
+        '--with',
+        dest='extras',
+        default=None,
+        help=f'comma-separated extras to start as well: {", ".join(EXTRAS)}',
+    )
     p.add_argument(
         '--set',
         action='append',
@@ -168,6 +188,41 @@ def _command(plan: ProcessPlan, specs, params: list[Path], namespace: str, execu
     return [*cmd, '--executor', executor, *_node_ros_args(spec, specs, params, namespace)]
 
 
+class Extras:
+    """The extras' processes (the live view): each started before the loop, stopped (SIGINT,
+    then SIGKILL after 10 s) and reaped by :meth:`stop` once the loop has ended; one that fails is
+    reported once and the loop goes on. The loop's own processes are ``run_processes``'s (or,
+    composed, this process's: ``run_graph`` handles SIGINT/SIGTERM there)."""
+
+    def __init__(self):
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.reported: set[str] = set()
+
+    def start(self, spec: NodeSpec, specs, params: list[Path], namespace: str, executor: str):
+        cmd = _command(ProcessPlan(spec.name, (spec,)), specs, params, namespace, executor)
+        self.procs[spec.name] = subprocess.Popen(cmd, env=dict(os.environ))
+
+    def report_failures(self) -> None:
+        for name, proc in self.procs.items():
+            rc = proc.poll()
+            if rc is None or rc in (0, -signal.SIGINT) or name in self.reported:
+                continue
+            self.reported.add(name)
+            print(
+                f'[bringup] extra {name} exited with code {rc}; the loop goes on',
+                file=sys.stderr,
+                flush=True,
+            )
+
+    def stop(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for name, proc in self.procs.items():
+            _wait(name, proc, max(0.1, deadline - time.monotonic()))
+
+
 def run_processes(
     plans, specs, params: list[Path], namespace: str, executor: str, supervisor=None
 ) -> int:
@@ -181,6 +236,7 @@ def run_processes(
     """
     clock = {p.name for p in plans if any(s.drives_time for s in p.specs)}
     supervisor = supervisor or Supervisor(clock)
+    extras = Extras()  # stopped after the loop's processes
     by_name = {p.name: p for p in plans}
     procs: dict[str, subprocess.Popen] = {}
     signalled: set[str] = set()
@@ -207,12 +263,16 @@ def run_processes(
     old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     code = 0
     try:
+        for spec in specs:
+            if spec.extra:
+                extras.start(spec, specs, params, namespace, executor)
         for plan in plans:
             launch(plan)
             if plan.cpus:
                 print(f'[bringup] {plan.name} pinned to cpu {sorted(plan.cpus)}', flush=True)
         while not stopping:
             now = time.monotonic()
+            extras.report_failures()  # the loop goes on
             decision = None
             for name, proc in procs.items():
                 rc = proc.poll()
@@ -246,6 +306,7 @@ def run_processes(
             _wait(name, procs[name], max(0.1, deadline - time.monotonic()))
         for s, handler in old.items():
             signal.signal(s, handler)
+        extras.stop()
     codes = {n: p.returncode for n, p in procs.items()}
     restarted = supervisor.respawns
     summary = ', '.join(
@@ -268,7 +329,8 @@ def _wait(name: str, proc: subprocess.Popen, timeout: float) -> None:
 
 
 def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) -> int:
-    """Every node of ``specs`` in this process on one executor."""
+    """Every loop node of ``specs`` in this process on one executor; the extras each in a
+    process of their own (started first, stopped when the loop ends)."""
     remap = 'guard' not in {s.name for s in specs}
 
     def factory(spec: NodeSpec):
@@ -281,13 +343,24 @@ def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) 
         return build
 
     argv = ['bringup', *_node_ros_args(GRAPH[0], GRAPH, params, namespace)]
-    return run_graph([factory(spec) for spec in specs], argv, executor_kind)
+    loop = [factory(spec) for spec in specs if not spec.extra]
+    if not any(spec.extra for spec in specs):
+        return run_graph(loop, argv, executor_kind)
+    extras = Extras()
+    try:
+        for spec in specs:
+            if spec.extra:
+                extras.start(spec, specs, params, namespace, executor_kind)
+        return run_graph(loop, argv, executor_kind)
+    finally:
+        extras.report_failures()
+        extras.stop()
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
     try:
-        specs = select(args.nodes, args.without)
+        specs = select(args.nodes, args.without, args.extras)
         params = [find_config_file(args.params_file)]
         extra = write_overrides(_overrides(args.set, specs))
     except (ValueError, PresetError) as exc:

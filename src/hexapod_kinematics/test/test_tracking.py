@@ -231,11 +231,12 @@ def test_the_fused_observer_tick_does_the_same_check():
     reference = DirectKinematics(G, backend='numpy', velocity_max=VMAX)
     fused = DirectKinematics(G, velocity_max=VMAX)
     js, writer = cv.JS3, cv.PoseWriter()
-    last = np.full(2, -1, dtype=np.int64)
+    last = np.full(4, -1, dtype=np.int64)
     twist = np.zeros(6)
     pose_t, twist_t = writer.pose, writer.twist
     args = (
-        js.const, js.spans, js.stamp, js.offsets[0], js.offsets[1], last, fused._buf, twist,
+        js.const, js.spans, js.stamp, js.offsets[0], js.offsets[1], last, 10**10,
+        fused._buf, twist,
         pose_t.view, pose_t.stamp, pose_t.offset, twist_t.view, twist_t.stamp, twist_t.offset,
     )  # fmt: skip
     ref_last = -1

@@ -1,6 +1,7 @@
 """``report``: a metrics table and a figure of tracking error and leg forces for any hexapod log.
 
     report run.mcap [--png out.png | --no-png] [--json out.json] [--namespace hexapod]
+                    [--markers scene.png [--markers-at T,T,...]]
 
 Reads the log with :class:`hexapod_sim.mcap_log.LogReader` and decodes with mcap_ros2's
 DecoderFactory from the log's own schemas (no ROS import). Topics are relative to the namespace
@@ -41,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from hexapod_kinematics.progress import Progress
 from hexapod_sim.mcap_log import LogError, LogReader, LogTruncatedWarning, decoded_messages
 
 LEG_NAMES = tuple(f'leg_{i}' for i in range(1, 7))
@@ -111,9 +113,9 @@ class RunSeries:
     warnings: list[str] = field(default_factory=list)
 
 
-def _poses(reader: LogReader, topic: str, trajectory: bool) -> PoseSeries:
+def _poses(messages, trajectory: bool) -> PoseSeries:
     t, p, q = [], [], []
-    for _, msg in decoded_messages(reader, topic):
+    for _, msg in messages:
         if trajectory:
             if not msg.points or not msg.points[0].transforms:
                 continue
@@ -132,9 +134,9 @@ def _poses(reader: LogReader, topic: str, trajectory: bool) -> PoseSeries:
     )
 
 
-def _forces(reader: LogReader, topic: str) -> ForceSeries:
+def _forces(messages) -> ForceSeries:
     t, f = [], []
-    for _, msg in decoded_messages(reader, topic):
+    for _, msg in messages:
         effort = list(msg.effort)
         if not effort:
             continue
@@ -158,8 +160,9 @@ def _number(text: str) -> float:
         return math.nan
 
 
-def read_series(path: str | Path, namespace: str = 'hexapod') -> RunSeries:
-    """Decode the topics the report needs from the log at ``path``."""
+def read_series(path: str | Path, namespace: str = 'hexapod', progress: bool = False) -> RunSeries:
+    """Decode the topics the report needs from the log at ``path`` (``progress``: show it on
+    stderr, ``hexapod_kinematics.progress``)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always', LogTruncatedWarning)
         warnings.simplefilter('always', UserWarning)
@@ -172,19 +175,29 @@ def read_series(path: str | Path, namespace: str = 'hexapod') -> RunSeries:
             if name in topics and topics[name].message_count:
                 ref_topic = name
                 break
-        reference = _poses(reader, ref_topic, True) if ref_topic else PoseSeries.empty()
         truth_topic = topic_name(namespace, 'platform/pose_truth')
-        truth = _poses(reader, truth_topic, False) if truth_topic in topics else PoseSeries.empty()
         cmd_topic = topic_name(namespace, 'legs/effort_command')
-        command = _forces(reader, cmd_topic) if cmd_topic in topics else ForceSeries.empty()
         js_topic = topic_name(namespace, 'legs/joint_states')
-        applied = _forces(reader, js_topic) if js_topic in topics else ForceSeries.empty()
+        obs_topic = topic_name(namespace, 'observer/status')
+        read = [t for t in (ref_topic, truth_topic, cmd_topic, js_topic, obs_topic) if t]
+        read.append('/diagnostics')
+        total = sum(topics[t].message_count for t in read if t in topics)
+        meter = Progress('report', total, 'messages decoded', enabled=progress)
+
+        def decoded(topic: str):
+            return meter.track(decoded_messages(reader, topic), detail=topic)
+
+        reference = _poses(decoded(ref_topic), True) if ref_topic else PoseSeries.empty()
+        truth = (
+            _poses(decoded(truth_topic), False) if truth_topic in topics else PoseSeries.empty()
+        )
+        command = _forces(decoded(cmd_topic)) if cmd_topic in topics else ForceSeries.empty()
+        applied = _forces(decoded(js_topic)) if js_topic in topics else ForceSeries.empty()
         iterations, residual = [], []
         solves = uncertified = None
         margin = math.inf
-        obs_topic = topic_name(namespace, 'observer/status')
         if obs_topic in topics:
-            for _, st in decoded_messages(reader, obs_topic):
+            for _, st in decoded(obs_topic):
                 values = {kv.key: kv.value for kv in st.values}
                 if 'iterations' in values:
                     iterations.append(_number(values['iterations']))
@@ -201,11 +214,12 @@ def read_series(path: str | Path, namespace: str = 'hexapod') -> RunSeries:
                         margin = min(margin, m)
         plant_status = None
         if '/diagnostics' in topics:
-            for _, arr in decoded_messages(reader, '/diagnostics'):
+            for _, arr in decoded('/diagnostics'):
                 for st in arr.status:
                     values = {kv.key: kv.value for kv in st.values}
                     if 'latency_p50_us' in values:
                         plant_status = values
+        meter.close()
         return RunSeries(
             path=str(path),
             namespace=namespace,
@@ -485,9 +499,15 @@ def main(args: Sequence[str] | None = None) -> int:
     p.add_argument('--no-png', action='store_true', help='do not write a figure')
     p.add_argument('--json', help='also write the metrics as JSON here')
     p.add_argument('--namespace', default='hexapod', help="topic namespace ('' for none)")
+    p.add_argument(
+        '--markers', help='also draw visualization/markers (the 3D scene) into this PNG'
+    )
+    p.add_argument(
+        '--markers-at', default=None, help='comma-separated times, s from the log start'
+    )
     opts = p.parse_args(sys.argv[1:] if args is None else list(args))
     try:
-        series = read_series(opts.file, opts.namespace)
+        series = read_series(opts.file, opts.namespace, progress=True)
     except LogError as exc:
         print(f'report: error: {exc}', file=sys.stderr)
         return 2
@@ -498,6 +518,15 @@ def main(args: Sequence[str] | None = None) -> int:
     if not opts.no_png:
         out = plot(series, opts.png or Path(opts.file).with_suffix('.png'), metrics)
         print(f'figure: {out}')
+    if opts.markers:
+        from hexapod_sim import scene
+
+        try:
+            times = [float(t) for t in opts.markers_at.split(',')] if opts.markers_at else None
+            print(f'scene: {scene.render(opts.file, opts.markers, times, opts.namespace)}')
+        except (ValueError, LogError) as exc:
+            print(f'report: error: --markers: {exc}', file=sys.stderr)
+            return 2
     if opts.json:
         Path(opts.json).parent.mkdir(parents=True, exist_ok=True)
         Path(opts.json).write_text(json.dumps(metrics, indent=2) + '\n')
