@@ -412,6 +412,7 @@ def test_recover_rewrites_the_killed_plant_log_for_every_reader(
     recorded before the kill: every command the probe sent up to the last one recovered and
     nothing else, every measurement the probe received up to then, at most the last chunk lost."""
     import signal
+    import struct
     import subprocess
     import sys
     import time
@@ -439,7 +440,10 @@ def test_recover_rewrites_the_killed_plant_log_for_every_reader(
         node_processes.stop('plant', signal.SIGKILL)
     finally:
         probe.close()
-    with open(log, 'rb') as f, pytest.raises(McapError):
+    # mcap's stock reader refuses it: a clean McapError, or (where the cut leaves garbage where
+    # it looks for the footer) a record parsed from garbage failing on its first field
+    refused = (McapError, UnicodeDecodeError, struct.error, ValueError, EOFError)
+    with open(log, 'rb') as f, pytest.raises(refused):
         list(make_reader(f).iter_messages())
 
     out = tmp_path / 'recovered.mcap'
