@@ -12,7 +12,7 @@ STAMP := $(VENV)/.installed
 COLCON_STAMP := $(COLCON_VENV)/.installed
 PYTEST_ARGS ?=
 
-.PHONY: setup setup-colcon test unit system lint format demo calibrate-demo bench bench-quick colcon \
+.PHONY: setup setup-colcon test unit system lint format demo calibrate-demo bench bench-quick fuzz colcon \
         clean lock
 
 setup: $(STAMP)
@@ -70,6 +70,10 @@ bench: setup
 
 bench-quick: setup
 	$(PY) bench/run_all.py --quick
+
+# The seeded fuzzer against the running graph, 1,000 messages per input (make test: 200).
+fuzz: setup
+	$(PY) bench/fuzz_graph.py --per-input 1000
 
 lock:
 	@echo "Regenerate constraints.txt from a fresh venv built with requirements.txt:"

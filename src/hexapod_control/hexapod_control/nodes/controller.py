@@ -59,6 +59,9 @@ from hexapod_kinematics.tick_answers import TickAnswers
 class ControllerNode(Node):
     """Thin shell over ``ServoLoop`` and ``ComputedTorqueController``."""
 
+    LIVE_PARAMETERS = ('controller.mode',)
+    """Changed at run time (``set_parameters``); every other parameter is read at start."""
+
     def __init__(self, **kwargs):
         super().__init__('controller', **kwargs)
         preset = declare_robot(self)
@@ -222,6 +225,7 @@ class ControllerNode(Node):
 
         self.pub = LoopPublisher(self, JointState, 'legs/effort_command', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'controller/status', COMMAND_QOS)
+        subs = {}
         for msg_type, topic, callback in (
             (PoseStamped, 'platform/pose_estimate', self.on_pose),
             (TwistStamped, 'platform/twist_estimate', self.on_twist),
@@ -229,8 +233,26 @@ class ControllerNode(Node):
             (JointState, 'legs/joint_states', self.on_joint_states),
         ):
             qos = self.reference_qos if topic == 'platform/reference_safe' else self.loop_qos
-            sub = self.create_subscription(msg_type, topic, callback, qos, raw=True)
-        self.gate = SourceGate(self, sub, JointState, expected=fqn(self.get_namespace(), 'plant'))
+            subs[topic] = (self.create_subscription(msg_type, topic, callback, qos, raw=True),
+                           msg_type)  # fmt: skip
+        ns = self.get_namespace()
+        self.gate = SourceGate(self, *subs['legs/joint_states'], expected=fqn(ns, 'plant'))
+        # Every input that drives the legs from one publisher (issue 11, found by the fuzzer: a
+        # rogue platform/reference_safe bypassed the guard and drove the platform into its lower
+        # stops; a rogue estimate would move it as well): the guard's reference, the observer's
+        # estimates. (Without the guard, the trajectory node is the reference's lone publisher.)
+        shadow = self.gate.shadow_node
+        self.input_gates = {
+            topic: SourceGate(self, *subs[topic], expected=fqn(ns, source), shadow_node=shadow)
+            for topic, source in (
+                ('platform/reference_safe', 'guard'),
+                ('platform/pose_estimate', 'dk_observer'),
+                ('platform/twist_estimate', 'dk_observer'),
+            )
+        }
+        self._reference_gate = self.input_gates['platform/reference_safe']
+        self._pose_gate = self.input_gates['platform/pose_estimate']
+        self._twist_gate = self.input_gates['platform/twist_estimate']
         self.create_subscription(
             DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS
         )
@@ -240,6 +262,9 @@ class ControllerNode(Node):
     # --- inputs (CDR bytes) --------------------------------------------------------------------
 
     def on_reference(self, data: bytes) -> None:
+        if not self._reference_gate.admit(data):
+            self._foreign_input(self._reference_gate)
+            return
         try:
             stamp, p, R, twist, accel = cv.reference_from_cdr(data)
         except cv.MessageError as exc:
@@ -254,6 +279,9 @@ class ControllerNode(Node):
             self._report_events(stamp)
 
     def on_pose(self, data: bytes) -> None:
+        if not self._pose_gate.admit(data):
+            self._foreign_input(self._pose_gate)
+            return
         try:
             stamp, _, p, R = cv.pose_from_cdr(data)
         except cv.MessageError as exc:
@@ -262,6 +290,9 @@ class ControllerNode(Node):
         self.loop.pose(stamp, p, R)
 
     def on_twist(self, data: bytes) -> None:
+        if not self._twist_gate.admit(data):
+            self._foreign_input(self._twist_gate)
+            return
         try:
             stamp, _, twist = cv.twist_from_cdr(data)
         except cv.MessageError as exc:
@@ -277,6 +308,10 @@ class ControllerNode(Node):
         self._send(self.loop.twist(stamp, twist))
         if self.loop.events:
             self._report_events(stamp)
+
+    def _foreign_input(self, gate) -> None:
+        self.counts['foreign_refused'] += 1
+        self.log('warning', f'{gate.topic} refused: {gate.reason}')
 
     def on_observer_status(self, msg: DiagnosticStatus) -> None:
         """dk_observer withheld an estimate its certificate refused: hold at once."""
@@ -378,8 +413,11 @@ class ControllerNode(Node):
             if pose[0] is not None:
                 values['measured_position'] = [float(x) for x in pose[0]]
                 values['measured_orientation'] = [float(x) for x in matrix_to_quaternion(pose[1])]
-        if self.gate.foreign:
-            values['foreign_publishers'] = self.gate.foreign_summary()
+        foreign = [
+            g.foreign_summary() for g in (self.gate, *self.input_gates.values()) if g.foreign
+        ]
+        if foreign:
+            values['foreign_publishers'] = '; '.join(foreign)
         cv.diagnostic_status('controller', level, message, values, out=self.status)
         self.status_pub.publish(self.status)
         self.last_status_ns = stamp

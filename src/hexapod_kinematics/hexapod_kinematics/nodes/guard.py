@@ -49,6 +49,7 @@ from hexapod_kinematics.ros.qos import (
     LOOP_PUB_QOS,
     loop_subscription_qos,
 )
+from hexapod_kinematics.ros.sources import SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
 
@@ -101,16 +102,27 @@ class GuardNode(Node):
         self.validation_pub = self.create_publisher(
             DiagnosticStatus, 'guard/validation', COMMAND_QOS
         )
-        self.create_subscription(
+        reference_sub = self.create_subscription(
             MultiDOFJointTrajectory,
             'platform/reference',
             self.on_reference,
             reference_qos,
             raw=True,
         )
-        self.create_subscription(
+        pose_sub = self.create_subscription(
             PoseStamped, 'platform/pose_estimate', self.on_pose, self.loop_qos, raw=True
         )
+        # Each input from one publisher (issue 11, found by the fuzzer: a rogue reference
+        # stamped a tick back latched 'time runs backwards', and one far ahead moved the guard's
+        # time line so that every real reference ran backwards after guard/reset).
+        ns = self.get_namespace()
+        self.reference_gate = SourceGate(
+            self, reference_sub, MultiDOFJointTrajectory, expected=fqn(ns, 'trajectory')
+        )
+        self.pose_gate = SourceGate(
+            self, pose_sub, PoseStamped, expected=fqn(ns, 'dk_observer'),
+            shadow_node=self.reference_gate.shadow_node,
+        )  # fmt: skip
         # Queries as bytes (a malformed one is answered too), answered by a process of its own
         # (``ros.offload``): a query costs milliseconds, which the loop's thread must not wait.
         self.queries = Offload(
@@ -130,6 +142,9 @@ class GuardNode(Node):
         self.create_service(Trigger, 'guard/reset', self.on_reset)
 
     def on_pose(self, data: bytes) -> None:
+        if not self.pose_gate.admit(data):
+            self.log('warning', f'pose estimate refused: {self.pose_gate.reason}')
+            return
         try:
             stamp, _, p, R = cv.pose_from_cdr(data)
         except cv.MessageError:
@@ -146,6 +161,9 @@ class GuardNode(Node):
     def on_reference(self, data: bytes) -> None:
         if self.queries.in_flight:  # the answers to guard/validate, on the loop's clock
             self._answer_queries()
+        if not self.reference_gate.admit(data):
+            self.log('warning', f'reference refused: {self.reference_gate.reason}')
+            return
         try:
             stamp, p, R, twist, accel = cv.reference_from_cdr(data)
         except cv.MessageError as exc:
@@ -279,6 +297,8 @@ class GuardNode(Node):
     def close(self) -> None:
         """End the validation process (run_graph calls this before destroying the node)."""
         self.queries.close()
+        self.pose_gate.close()
+        self.reference_gate.close()
 
     def on_reset(self, _request, response):
         # The guard's time line is the reference stamps (a tick ahead of the clock).

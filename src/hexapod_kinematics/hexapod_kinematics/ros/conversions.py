@@ -394,17 +394,26 @@ def twist_from_cdr(data: bytes):
     return _twist_generic(data)
 
 
+REFERENCE_STAMP_MAX_NS = (2**31 - 2) * 1_000_000_000
+"""The latest stamp a reference may carry: the graph's time starts at 0, and a node passes the
+stamp on (plus a tick) in a builtin_interfaces/Time, whose seconds are an int32."""
+
+
 def reference_from_cdr(data: bytes):
-    """``reference_from_msg`` for the CDR bytes of a one-point MultiDOFJointTrajectory."""
+    """``reference_from_msg`` for the CDR bytes of a one-point MultiDOFJointTrajectory. A stamp
+    before 0 or after ``REFERENCE_STAMP_MAX_NS`` (e.g. nanosec >= 1e9) is a ``MessageError``: no
+    graph time is there, and passing it on would overflow the next message's stamp (a rogue
+    publisher crashed the guard so, found by the fuzzer)."""
     t = _REFERENCE
     p, R, twist, accel = np.empty(3), np.empty((3, 3)), np.empty(6), np.empty(6)
     u8 = np.frombuffer(data, np.uint8)
     status, stamp = ck.read_reference(
         u8, t.const, t.spans, t.stamp, t.transform, t.velocity, t.acceleration, p, R, twist, accel
     )
-    if status == ck.OK:
-        return stamp, p, R, twist, accel
-    return _reference_generic(data)
+    out = (stamp, p, R, twist, accel) if status == ck.OK else _reference_generic(data)
+    if not 0 <= out[0] <= REFERENCE_STAMP_MAX_NS:
+        raise MessageError(f'reference stamp {out[0]} ns is outside the graph time (0 .. 2^31 s)')
+    return out
 
 
 def _legs_generic(

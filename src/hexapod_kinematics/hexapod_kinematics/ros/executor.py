@@ -27,7 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from hexapod_kinematics.geometry import PresetError
 from hexapod_kinematics.ros.graph_check import SecondGraphCheck
-from hexapod_kinematics.ros.params import ConfigError
+from hexapod_kinematics.ros.params import ConfigError, freeze_parameters
 from hexapod_kinematics.ros.profiling import CallbackProfile
 
 EXECUTORS = ('events', 'single')
@@ -152,6 +152,8 @@ def run_graph(factories: Sequence[Callable[[], Node]], argv: Sequence[str], kind
         except ValueError as exc:  # every configuration error is a ValueError subclass
             raise ConfigError(str(exc)) from None
         check.finish(nodes)
+        for node in nodes:  # parameters are read at start: changing one later is refused
+            freeze_parameters(node, getattr(node, 'LIVE_PARAMETERS', ()))
         executor = make_executor(kind)
         for node in nodes:
             executor.add_node(node)

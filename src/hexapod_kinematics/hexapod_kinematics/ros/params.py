@@ -11,6 +11,7 @@ from rcl_interfaces.msg import (
     IntegerRange,
     ParameterDescriptor,
     ParameterType,
+    SetParametersResult,
 )
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -200,3 +201,25 @@ def declare_robot(node: Node) -> RobotPreset:
     )
     check_home_inside_limits(geometry)
     return dataclasses.replace(preset, geometry=geometry)
+
+
+def freeze_parameters(node: Node, live: Sequence[str] = ()) -> None:
+    """Refuse a change, at run time, of any parameter but ``live``: every node reads its
+    parameters when it starts, so a change would be accepted and silently do nothing, or worse
+    (a ``use_sim_time`` switched on mid-run moves the node to whatever publishes ``/clock``; a
+    rogue one with a negative time then kills it inside rclpy's TimeSource, found by the
+    fuzzer). The answer names the parameter and what to do instead."""
+    allowed = frozenset(live)
+
+    def refuse(params) -> SetParametersResult:
+        fixed = [p.name for p in params if p.name not in allowed]
+        if not fixed:
+            return SetParametersResult(successful=True)
+        also = f' (at run time only {", ".join(sorted(allowed))})' if allowed else ''
+        return SetParametersResult(
+            successful=False,
+            reason=f'{", ".join(fixed)}: read when the node starts; restart it with the new '
+            f'value (bringup --set NODE:NAME=VALUE, or a params file){also}',
+        )
+
+    node.add_on_set_parameters_callback(refuse)
