@@ -177,10 +177,19 @@ class RclTaker:
             self._fini(self._buf_ref)
 
 
+UNKNOWN_NODE = '_NODE_NAME_UNKNOWN_'
+"""What rmw lists as the node of an endpoint whose participant's node info has not been
+discovered yet (a node that has just started: its writer is matched before its name is known)."""
+
+
 def publishers_by_gid(node: Node, topic: str) -> dict[bytes, str]:
-    """{GID: node FQN} of the publishers the graph lists on ``topic`` (fully qualified)."""
+    """{GID: node FQN} of the publishers the graph lists on ``topic`` (fully qualified), leaving
+    out those whose node is not known yet (asked again later: a name cached as unknown would
+    never match the restart of a known node)."""
     out = {}
     for info in node.get_publishers_info_by_topic(topic):
+        if UNKNOWN_NODE in info.node_name:
+            continue
         ns = info.node_namespace.rstrip('/')
         out[bytes(info.endpoint_gid)[:GID_SIZE]] = f'{ns}/{info.node_name}'
     return out
@@ -265,6 +274,7 @@ class SourceGate:
         self._lookup_at = 0
         self.foreign: dict[bytes, Foreign] = {}
         self.refused = 0
+        self.unattributed = 0  # admitted without attribution: the lone publisher's (admit)
         self.reason = ''
         self.events: list[str] = []  # adoptions and restarts, for the node to log
 
@@ -287,6 +297,13 @@ class SourceGate:
             return self._refuse(None, f'{status.current_count} publishers and {self.unavailable}')
         gid = self._attribute(data)
         if gid is None:
+            # Its shadow twin did not arrive within ATTRIBUTION_WAIT_NS (a loaded host preempted
+            # the DDS thread between the two readers). With one publisher matched and no other
+            # ever seen, it can only be that one's: refusing it would drop a good sample (the
+            # plant's first measurements while the gate leaves its fast path at start).
+            if status.current_count == 1 and not self.foreign:
+                self.unattributed += 1
+                return True
             return self._refuse(None, 'sample not attributable to a publisher')
         if gid == self.adopted:
             self._adopted_seen_ns = time.monotonic_ns()
