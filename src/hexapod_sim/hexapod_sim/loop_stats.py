@@ -132,7 +132,7 @@ class LoopStats:
 
     def answer(self, k: int, wall_ns: int) -> bool:
         """The command for tick k arrived at ``wall_ns``; True if it is the first for k."""
-        if k < self.size and self._answered[k] == 0:
+        if 0 <= k < self.size and self._answered[k] == 0:
             self._answered[k] = wall_ns
             return True
         return False

@@ -253,6 +253,19 @@ def test_a_bad_timing_config_names_the_field():
         TimingConfig(mode='lockstep', period_ns=0)
 
 
+def test_an_answer_for_a_tick_before_the_first_is_ignored():
+    """A negative tick (a rogue command stamped before 0) used to index the statistics from the
+    end (IndexError in the plant's loop, found by the fuzzer); it is not an answer."""
+    from hexapod_sim.loop_stats import LoopStats
+
+    stats = LoopStats(1_000_000)
+    for k in range(3):
+        stats.tick(k, k, k)
+    assert not stats.answer(-2, 5) and not stats.answer(-10, 5)
+    assert list(stats.answered) == [0, 0, 0]
+    assert stats.answer(1, 7) and list(stats.answered) == [0, 7, 0]
+
+
 def test_realtime_pacing_holds_measurements_back_while_one_is_unanswered():
     """Tick 1's answer comes 2.5 periods late: ticks 2 and 3 are integrated (held command) but
     not published; tick 4, the first due after the answer, is. An answer that never comes holds

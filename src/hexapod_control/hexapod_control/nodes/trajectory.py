@@ -17,13 +17,18 @@ published; a non-zero stamp is a start time on the graph clock, within
 ``trajectory.stamp_ahead`` ahead and ``trajectory.stamp_behind`` behind it and not older than the
 previous command's; another clock (a client's wall clock is decades ahead) is rejected, saying so.
 
-Bursts: commands are checked (header, stamp, values) in their callbacks. In lockstep (no
-deadline) each is then planned and validated there, in turn: each gets its verdict. In realtime
-they are queued and planned on the clock, after the tick's references are out, at most one plan
-per ``trajectory.command_period`` of sim time (and after a plan that took d, not before 5 d), the
-newest: those it overtook in the queue are answered ``superseded`` (each new command preempts
-the previous one anyway), so a flood of commands costs at most a fifth of the loop's time and
-the newest wins.
+Bounded work per message (issue 11, row 8): commands arrive as bytes; a callback reads the
+header (frame, joint names, stamp, a trajectory's point count: O(1) whatever its size, more than
+``trajectory.max_waypoints`` is refused at once) and the pose's values, never the points. Every
+plan and validation is done by the node's planner process (``ros.planner``, a process of its
+own: milliseconds for a move, seconds for 10,000 waypoints, never on the loop's thread) and
+applied in order at a tick by ``CommandQueue``, which answers each one (accepted / rejected with
+the planner's reason, named by field: row 12).
+
+Bursts: in lockstep every command goes to the planner in turn and gets its verdict. In realtime
+they are queued on the clock and the newest goes to the planner once it is free, at most one
+per ``trajectory.command_period`` of sim time: those it overtook in the queue are answered
+``superseded`` (each new command preempts the previous one anyway), so the newest wins.
 
 Holds: while the controller holds (``controller/status``), the motion is halted (in the
 reference), the command it interrupted is reported (``interrupted``), and new commands are
@@ -40,7 +45,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from collections import deque
 
 import numpy as np
@@ -51,7 +55,9 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from hexapod_control.command_queue import CommandQueue
 from hexapod_control.ros import conversions as ccv
+from hexapod_control.ros.planner import CommandPlanner, PlannerConfig
 from hexapod_control.trajectory_generator import (
     CommandError,
     TrajectoryGenerator,
@@ -85,9 +91,6 @@ from hexapod_kinematics.tick_answers import TickAnswers
 
 QUEUE = 1000
 """Commands waiting for the clock (more are answered ``superseded`` at once)."""
-PLAN_SHARE = 5
-"""Realtime: after a plan that took d (wall), the next one waits at least PLAN_SHARE · d (sim), so
-planning a flood of commands takes at most 1/PLAN_SHARE of the loop's time."""
 
 
 class TrajectoryNode(Node):
@@ -153,7 +156,23 @@ class TrajectoryNode(Node):
                 1,
                 1000000,
             ),
+            reach=g.reach,
         )
+        self.planner = CommandPlanner(
+            PlannerConfig(
+                limits,
+                self.period_ns * 1e-9,
+                self.generator.max_duration,
+                self.generator.max_waypoints,
+                g.reach,
+                preset if self.validator is not None else None,
+            )
+        )
+        self.planner.start()  # it loads its kernels while the graph starts
+        self.commands = CommandQueue(
+            self.generator, self.planner, self.period_ns * 1e-9, max_commands=QUEUE
+        )
+        self.commands.on_answer = self._answered
         if self.validator is not None:
             self._warm_up(g.home_position, g.home_rotation)
         self.runner = None
@@ -197,7 +216,7 @@ class TrajectoryNode(Node):
         self.writer = cv.PoseWriter()
         self.answers = TickAnswers(depth=3)  # the last ticks' references, by tick index
         self.last_clock_tick = -1
-        self.queue: deque = deque()  # (kind, target or waypoints, stamp_ns) for the clock
+        self.queue: deque = deque()  # (kind, target or CDR bytes, stamp_ns, size) for the clock
         self._command_stamp = None  # the header stamp of the command being planned
         self.next_plan_ns = 0
         self.targets: dict[int, tuple] = {}  # command id -> pose target (p, q), to resume it
@@ -224,11 +243,17 @@ class TrajectoryNode(Node):
         self.estimate_sub = self.create_subscription(
             PoseStamped, 'platform/pose_estimate', self.on_estimate, self.loop_qos, raw=True
         )
+        # Commands as bytes: whatever arrives gets a status (malformed bytes included), and a
+        # trajectory's size is known before anything reads its points.
         self.create_subscription(
-            PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QUEUE_QOS
+            PoseStamped, 'platform/target_pose', self.on_target_pose, COMMAND_QUEUE_QOS, raw=True
         )
         self.create_subscription(
-            MultiDOFJointTrajectory, 'platform/trajectory', self.on_trajectory, COMMAND_QUEUE_QOS
+            MultiDOFJointTrajectory,
+            'platform/trajectory',
+            self.on_trajectory,
+            COMMAND_QUEUE_QOS,
+            raw=True,
         )
         self.create_subscription(
             DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS
@@ -318,6 +343,8 @@ class TrajectoryNode(Node):
     def _publish_tick(self, k: int) -> None:
         t_ns = k * self.period_ns
         t = t_ns * 1e-9
+        if self.commands.waiting:
+            self.commands.update(t)  # what the planner process has planned, applied in order
         if self.runner is not None and not self.runner.finished:
             for command, result in self.runner.issue_due(self.generator, t):
                 if not result.accepted:
@@ -341,16 +368,15 @@ class TrajectoryNode(Node):
 
     # --- commands -----------------------------------------------------------------------------
 
-    def _check(self, header, joint_names=None) -> str:
+    def _check(self, frame_id: str, stamp: int, joint_names=None) -> str:
         """Why a command with this header (and joint names) is rejected ('' if it is not):
         wrong frame or joints, a stamp off the graph clock (``stamps.command_start``), a hold."""
-        if header.frame_id != cv.BASE_FRAME:
-            return f'frame_id must be {cv.BASE_FRAME!r}, got {header.frame_id!r}'
+        if frame_id != cv.BASE_FRAME:
+            return f'frame_id must be {cv.BASE_FRAME!r}, got {frame_id!r}'
         if joint_names is not None and list(joint_names) != [cv.PLATFORM_JOINT]:
             return f'joint_names must be [{cv.PLATFORM_JOINT!r}], got {list(joint_names)}'
         if self.held_by:
             return self._held_message()
-        stamp = cv.stamp_to_ns(header.stamp)
         _, why = command_start(
             stamp, self._now_ns(), self.last_command_stamp, self.stamp_ahead_ns,
             self.stamp_behind_ns,
@@ -362,39 +388,55 @@ class TrajectoryNode(Node):
     def _held_message(self) -> str:
         return f'held by controller: {self.held_by}; call controller/reset to resume'
 
-    def on_target_pose(self, msg: PoseStamped) -> None:
-        why = self._check(msg.header)
-        if not why:
-            q, p = msg.pose.orientation, msg.pose.position
-            target = ([p.x, p.y, p.z], [q.x, q.y, q.z, q.w])
-            why = self.generator.check_pose(*target)
-        self._enqueue('pose', target if not why else None, msg.header, why)
-
-    def on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
-        why = self._check(msg.header, msg.joint_names)
-        waypoints = None
-        if not why:
-            try:
-                waypoints = [ccv.waypoint_from_msg(pt) for pt in msg.points]
-            except ValueError as exc:
-                why = f'bad waypoint: {exc}'
-        self._enqueue('waypoints', waypoints, msg.header, why)
-
-    def _enqueue(self, kind: str, command, header, why: str) -> None:
-        """Reject at once (header, stamp, input checks: cheap), or queue for the next clock,
-        where planning and validation happen (``_plan_queued``)."""
-        stamp = cv.stamp_to_ns(header.stamp)
-        if why:
-            self._status('ERROR', 'rejected', why, stamp_ns=stamp)
+    def on_target_pose(self, data: bytes) -> None:
+        try:
+            stamp, frame, v = cdr.read_pose_stamped(data)
+        except cdr.CdrError as exc:
+            self._refuse('pose', f'malformed message: {exc}', None)
             return
-        if not self.realtime:  # lockstep has no deadline: plan it now, in order
-            self._plan(kind, command, stamp)
-            self._report_events()
+        why = self._check(frame.decode(errors='replace'), stamp)
+        target = None
+        if not why:
+            target = (v[:3].copy(), v[3:].copy())
+            why = self.generator.check_pose(*target)
+        self._enqueue('pose', target, stamp, why, 1)
+
+    def on_trajectory(self, data: bytes) -> None:
+        try:
+            stamp, frame, names, points = ccv.trajectory_header_from_cdr(data)
+        except cv.MessageError as exc:
+            self._refuse('waypoints', str(exc), None)
+            return
+        why = self._check(frame, stamp, names)
+        limit = self.generator.max_waypoints
+        if not why and (points > limit or points == 0):  # on the header: O(1) whatever the size
+            why = 'waypoints: ' + (
+                f'{points} waypoints > max_waypoints {limit}' if points else 'empty list'
+            )
+        self._enqueue('waypoints', bytes(data), stamp, why, points)
+
+    def _enqueue(self, kind: str, command, stamp: int, why: str, size: int) -> None:
+        """Reject at once (header, stamp, input checks: cheap), or queue for the planner
+        (lockstep: at once, in order; realtime: on the clock, ``_plan_queued``)."""
+        if why:
+            self._refuse(kind, why, stamp)
+            return
+        if not self.realtime:  # lockstep has no deadline: every command in turn
+            self._plan(kind, command, stamp, size)
             return
         if len(self.queue) >= QUEUE:
-            _, _, old = self.queue.popleft()
-            self._superseded(old, f'more than {QUEUE} commands waiting')
-        self.queue.append((kind, command, stamp))
+            old = self.queue.popleft()
+            self._superseded(old[2], f'more than {QUEUE} commands waiting')
+        self.queue.append((kind, command, stamp, size))
+
+    def _refuse(self, kind: str, why: str, stamp: int | None) -> None:
+        """Rejected on its header or values: at once, or in lockstep, while commands before it
+        are with the planner, after them (every command answered in arrival order)."""
+        if not self.realtime and self.commands.waiting:
+            self.commands.reject(kind, self._command_time(0), why, tag=stamp)
+            self._report_events()
+        else:
+            self._status('ERROR', 'rejected', why, stamp_ns=stamp)
 
     def _superseded(
         self, stamp: int, why: str = 'a newer command arrived before it started'
@@ -402,42 +444,45 @@ class TrajectoryNode(Node):
         self._status('WARN', 'superseded', f'not executed: {why}', stamp_ns=stamp)
 
     def _plan_queued(self) -> None:
-        """Realtime: plan the newest queued command, at most one plan per ``command_period``;
-        the ones it overtook are answered ``superseded`` (each would have been preempted at once
-        anyway)."""
+        """Realtime: the newest queued command to the planner once it is free, at most one per
+        ``command_period``; the ones it overtook are answered ``superseded`` (each would have
+        been preempted at once anyway)."""
         now = self._now_ns() or 0
         if self.held_by:
             while self.queue:
-                _, _, stamp = self.queue.popleft()
+                stamp = self.queue.popleft()[2]
                 self._status('ERROR', 'rejected', self._held_message(), stamp_ns=stamp)
             return
-        if now < self.next_plan_ns:
+        if now < self.next_plan_ns or self.commands.waiting:
             return
         newest = self.queue.pop()
         while self.queue:
             self._superseded(self.queue.popleft()[2])
-        t0 = time.perf_counter_ns()
         self._plan(*newest)
-        # planning takes ~1 ms (up to ~10 ms preempting a motion): at most a fifth of the time
-        spent = time.perf_counter_ns() - t0
-        self.next_plan_ns = now + max(self.command_period_ns, PLAN_SHARE * spent)
+        self.next_plan_ns = now + self.command_period_ns
 
-    def _plan(self, kind: str, command, stamp: int) -> None:
-        t = self._command_time(stamp)
-        self._command_stamp = stamp  # for its accepted / rejected status
-        if kind == 'pose':
-            result = self.generator.command_pose(t, *command)
-            if result.accepted:
-                self.targets = {result.command_id: command}
-        else:
-            result = self.generator.command_waypoints(t, command)
-            if result.accepted:
-                self.targets = {}
+    def _plan(self, kind: str, command, stamp: int | None, size: int = 1) -> None:
+        """To the planner process (``CommandQueue``): answered by ``_answered`` at a tick."""
+        nbytes = len(command) if isinstance(command, bytes) else 0
+        self.commands.add(kind, self._command_time(stamp or 0), command, size, nbytes, stamp)
+        self._report_events()  # refused at once when too much waits ('busy')
+
+    def _answered(self, cmd, result) -> None:
+        """A command planned (or refused) and applied by ``CommandQueue``: its status, with its
+        stamp; a pose target is remembered to resume it after a hold."""
+        if result.accepted:
+            self.targets = {result.command_id: cmd.payload} if cmd.kind == 'pose' else {}
+        self._command_stamp = cmd.tag
+        self._report_events()
+
+    def _superseded_waiting(self, cmd, why: str) -> None:
+        self._superseded(cmd.tag, why)
 
     def on_halt(self, _request, response):
         t = self._command_time(0)
         while self.queue:
             self._superseded(self.queue.popleft()[2], 'trajectory/halt')
+        self.commands.cancel('trajectory/halt before it was planned', self._superseded_waiting)
         result = self.generator.halt(t)
         self.targets = {}
         self._report_events()
@@ -460,10 +505,7 @@ class TrajectoryNode(Node):
                 self._status('OK', 'resumed', f'controller resumed {mode}: commands accepted')
                 target, self.resume_target = self.resume_target, None
                 if target is not None:  # the interrupted move goes on, from where it stopped
-                    t = self._command_time(0)
-                    result = self.generator.command_pose(t, *target)
-                    self.targets = {result.command_id: target} if result.accepted else {}
-                    self._report_events()
+                    self._plan('pose', target, None)
             return
         reason = values.get('hold_reason') or 'controller.mode is hold'
         if not self.held_by:
@@ -477,6 +519,7 @@ class TrajectoryNode(Node):
 
     def _enter_hold(self, reason: str) -> None:
         self.held_by = reason
+        self.commands.cancel(self._held_message())  # those the planner has not answered yet
         if self.runner is not None and not self.runner.finished:
             self.get_logger().error(f'program aborted: held by controller: {reason}')
             self.runner = None
@@ -554,6 +597,10 @@ class TrajectoryNode(Node):
         self.status_pub.publish(self.status)
         if level == 'ERROR':
             self.get_logger().warning(f'command {kind}: {message}')
+
+    def close(self) -> None:
+        """End the planner process (run_graph calls this before destroying the node)."""
+        self.planner.close()
 
 
 def _list(limits, name: str) -> list[float]:

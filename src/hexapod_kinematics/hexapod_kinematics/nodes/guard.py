@@ -11,7 +11,8 @@ measured pose inside its stop band, starts a controlled stop within the velocity
 limits (no jump in the reference) and latches the fault; ``guard/reset`` (std_srvs/Trigger) clears
 it only once the condition has cleared. ``guard/validate`` (PoseStamped in) answers "would a move
 to this pose from the current reference be accepted?" on ``guard/validation`` (DiagnosticStatus),
-without moving, like PI's ``VMO?``.
+without moving, like PI's ``VMO?``; each query is answered, in order, by a process of its own
+(``ros.offload``: 4-13 ms a query, never on the loop's thread), at most ``MAX_QUERIES`` waiting.
 
 A controller hold (``controller/status``) is reported on ``guard/state`` (``controller``, WARN)
 while it lasts: the platform does not follow the reference then. The reference that restarts
@@ -30,11 +31,12 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from hexapod_kinematics.guard import GuardConfig, RuntimeGuard, would_accept
+from hexapod_kinematics.guard import GuardConfig, RuntimeGuard
 from hexapod_kinematics.path import PathSample
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
+from hexapod_kinematics.ros.offload import Offload, OffloadError
 from hexapod_kinematics.ros.params import (
     declare,
     declare_robot,
@@ -47,8 +49,12 @@ from hexapod_kinematics.ros.qos import (
     LOOP_PUB_QOS,
     loop_subscription_qos,
 )
+from hexapod_kinematics.ros.sources import SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
+
+MAX_QUERIES = 32
+"""guard/validate queries waiting for their answer; another one is refused as busy."""
 
 
 class GuardNode(Node):
@@ -78,9 +84,6 @@ class GuardNode(Node):
                 60.0,
             )
         )
-        # guard/validate's first answer loads compiled kernels (~60 ms): before the loop runs
-        home = (g.home_position, g.home_rotation)
-        would_accept(self.config, home, current_pose=home, frame_id=cv.BASE_FRAME)
         self.measured = None  # (stamp, p, R)
         self.estimate_fault = ''  # why the observer refuses its estimate ('' while certified)
         self.last_reference_ns = 0
@@ -99,17 +102,36 @@ class GuardNode(Node):
         self.validation_pub = self.create_publisher(
             DiagnosticStatus, 'guard/validation', COMMAND_QOS
         )
-        self.create_subscription(
+        reference_sub = self.create_subscription(
             MultiDOFJointTrajectory,
             'platform/reference',
             self.on_reference,
             reference_qos,
             raw=True,
         )
-        self.create_subscription(
+        pose_sub = self.create_subscription(
             PoseStamped, 'platform/pose_estimate', self.on_pose, self.loop_qos, raw=True
         )
-        self.create_subscription(PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS)
+        # Each input from one publisher (issue 11, found by the fuzzer: a rogue reference
+        # stamped a tick back latched 'time runs backwards', and one far ahead moved the guard's
+        # time line so that every real reference ran backwards after guard/reset).
+        ns = self.get_namespace()
+        self.reference_gate = SourceGate(
+            self, reference_sub, MultiDOFJointTrajectory, expected=fqn(ns, 'trajectory')
+        )
+        self.pose_gate = SourceGate(
+            self, pose_sub, PoseStamped, expected=fqn(ns, 'dk_observer'),
+            shadow_node=self.reference_gate.shadow_node,
+        )  # fmt: skip
+        # Queries as bytes (a malformed one is answered too), answered by a process of its own
+        # (``ros.offload``): a query costs milliseconds, which the loop's thread must not wait.
+        self.queries = Offload(
+            'hexapod_kinematics.guard.validate:query_handler', preset, name='guard-validate'
+        )
+        self.queries.start()  # it loads the compiled kernels while the graph starts
+        self.create_subscription(
+            PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS, raw=True
+        )
         self.controller_hold = ''  # the controller's hold, as its status says
         self.create_subscription(
             DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS
@@ -120,6 +142,9 @@ class GuardNode(Node):
         self.create_service(Trigger, 'guard/reset', self.on_reset)
 
     def on_pose(self, data: bytes) -> None:
+        if not self.pose_gate.admit(data):
+            self.log('warning', f'pose estimate refused: {self.pose_gate.reason}')
+            return
         try:
             stamp, _, p, R = cv.pose_from_cdr(data)
         except cv.MessageError:
@@ -134,6 +159,11 @@ class GuardNode(Node):
             self.estimate_fault = ''
 
     def on_reference(self, data: bytes) -> None:
+        if self.queries.in_flight:  # the answers to guard/validate, on the loop's clock
+            self._answer_queries()
+        if not self.reference_gate.admit(data):
+            self.log('warning', f'reference refused: {self.reference_gate.reason}')
+            return
         try:
             stamp, p, R, twist, accel = cv.reference_from_cdr(data)
         except cv.MessageError as exc:
@@ -229,39 +259,46 @@ class GuardNode(Node):
         self.state_pub.publish(msg)
         self.last_state_ns = stamp
 
-    def on_validate(self, msg: PoseStamped) -> None:
+    def on_validate(self, data: bytes) -> None:
         try:
-            p, R = cv.pose_from_msg(msg.pose)
-            request = (p, R)
+            _, frame, p, R = cv.pose_from_cdr(data)
         except cv.MessageError as exc:
-            request = None
-            reason = str(exc)
-        if request is None:
-            status = cv.diagnostic_status(
-                'guard/validate',
+            self._validation('ERROR', f'rejected: {exc}', {'accepted': False, 'layer': 'input'})
+            return
+        if self.queries.in_flight >= MAX_QUERIES:
+            self._validation(
                 'ERROR',
-                f'rejected: {reason}',
+                f'rejected: busy: {self.queries.in_flight} validations waiting; ask again later',
                 {'accepted': False, 'layer': 'input'},
             )
-        else:
-            result = would_accept(
-                self.config,
-                request,
-                current_pose=self.reference_pose,
-                frame_id=msg.header.frame_id,
-            )
-            status = cv.diagnostic_status(
-                'guard/validate',
-                'OK' if result.accepted else 'ERROR',
-                result.describe(),
-                {
-                    'accepted': result.accepted,
-                    'layer': result.layer or '',
-                    'bitmask': result.bitmask,
-                },
-            )
-            status.values += [KeyValue(key=k, value=v) for k, v in result.as_key_values()]
+            return
+        self.queries.submit(None, (p, R, self.reference_pose, frame))
+        self._answer_queries()
+
+    def _answer_queries(self) -> None:
+        for _, result in self.queries.poll():
+            if isinstance(result, OffloadError):
+                self._validation(
+                    'ERROR', f'rejected: {result.message}', {'accepted': False, 'layer': 'input'}
+                )
+                continue
+            values = {'accepted': result['accepted'], 'layer': result['layer'],
+                      'bitmask': result['bitmask']}  # fmt: skip
+            self._validation(
+                'OK' if result['accepted'] else 'ERROR', result['reason'], values,
+                result['key_values'],
+            )  # fmt: skip
+
+    def _validation(self, level: str, message: str, values: dict, more=()) -> None:
+        status = cv.diagnostic_status('guard/validate', level, message, values)
+        status.values += [KeyValue(key=k, value=v) for k, v in more]
         self.validation_pub.publish(status)
+
+    def close(self) -> None:
+        """End the validation process (run_graph calls this before destroying the node)."""
+        self.queries.close()
+        self.pose_gate.close()
+        self.reference_gate.close()
 
     def on_reset(self, _request, response):
         # The guard's time line is the reference stamps (a tick ahead of the clock).

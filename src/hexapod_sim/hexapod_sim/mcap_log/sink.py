@@ -41,7 +41,7 @@ from typing import Any
 
 from hexapod_kinematics import msgdefs
 from hexapod_sim.mcap_log.errors import LogError
-from hexapod_sim.mcap_log.stamps import cdr_stamp_ns, starts_with_stamp
+from hexapod_sim.mcap_log.stamps import publish_time_ns, starts_with_stamp
 from hexapod_sim.mcap_log.writer import LogWriter
 
 _CHANNEL = struct.Struct('<cHI')
@@ -335,7 +335,7 @@ def serve(stream, writer: LogWriter) -> bool:
                     break
                 data = buf[pos + head_m : stop]
                 if publish_time == DERIVE:
-                    publish_time = cdr_stamp_ns(data) if stamped[cid] else log_time
+                    publish_time = publish_time_ns(data, log_time) if stamped[cid] else log_time
                 write(ids[cid], log_time, data, publish_time)
                 pos = stop
             elif kind == 67:  # b'C'

@@ -72,6 +72,7 @@ from hexapod_kinematics.ros.params import (
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
 from hexapod_kinematics.ros.sources import SourceGate, fqn, publishers_by_gid
 from hexapod_kinematics.ros.tap import LoopPublisher, loop_publishers
+from hexapod_kinematics.ros.timing_check import TimingCheck
 from hexapod_sim.plant import PlantSimulator
 from hexapod_sim.ros.markers import MarkerBuilder
 from hexapod_sim.ros.plant_params import (
@@ -126,6 +127,9 @@ class PlantNode(Node):
         self.sim = PlantSimulator(machine, config)
         self.sim.reset(p0, R0)
         self.scheduler = TickScheduler(self.timing, self)
+        self.timing_check = TimingCheck(
+            self, 1e9 / self.period_ns, self.mode, exclude=(f'{self.get_name()}_recorder',)
+        )
         self.stats = self.scheduler.stats
 
         self._window_first = 0
@@ -145,6 +149,7 @@ class PlantNode(Node):
         self._measured = None  # (lengths, rates, forces) of the tick being published
         self._next_drain = 0  # wall ns of the recorder's next drain
         self._closed = False
+        self.recording_error = ''
 
         self.clock_bytes = cdr.ClockEncoder()
         self.js_bytes = cdr.JointStateEncoder(LEG_NAMES)
@@ -278,12 +283,26 @@ class PlantNode(Node):
         they wait in their ``RECORD_DEPTH`` queues) and rescan the graph twice a second."""
         rec = self.recorder
         if rec is not None:
-            now = pc()
-            if now >= self._next_drain:
-                self._next_drain = now + RECORD_DRAIN_NS
-                rec.drain()
-                rec.maintain(now)
-            rec.writer.flush_if_due()
+            try:
+                now = pc()
+                if now >= self._next_drain:
+                    self._next_drain = now + RECORD_DRAIN_NS
+                    rec.drain()
+                    rec.maintain(now)
+                rec.writer.flush_if_due()
+            except Exception as exc:  # the log is lost, the machine is not: keep the loop
+                self._recording_failed(exc)
+
+    def _recording_failed(self, exc: Exception) -> None:
+        """Recording broke (its writer process died, the disk filled): say so, stop recording,
+        keep controlling. A logger must never stop the machine it records."""
+        rec, self.recorder = self.recorder, None
+        self.recording_error = f'{type(exc).__name__}: {exc}'
+        self.get_logger().error(f'recording stopped, the loop goes on: {self.recording_error}')
+        try:
+            rec.close()
+        except Exception as close_exc:
+            self.get_logger().error(f'finishing the log: {close_exc!r}')
 
     def periodic(self) -> None:
         t_ns = self.sim_time_ns
@@ -314,9 +333,13 @@ class PlantNode(Node):
         self.other_clocks = text
 
     def recorder_ready(self, waited_ns: int) -> bool:
-        """With recording on, the loop starts only once the recorder has subscribed to every
-        topic that has a publisher and each subscription is matched, so the log starts
-        complete."""
+        """The loop starts once every loop node is known to tick at the plant's rate and mode
+        (``TimingCheck``, after the first answer to tick 0: the loop's nodes are all up then;
+        a mismatch is a ConfigError, exit 2) and, with recording on, once the recorder has
+        subscribed to every topic that has a publisher and each subscription is matched, so the
+        log starts complete."""
+        if not self.scheduler.handshake_answer_ns or not self.timing_check.update():
+            return False
         if self.recorder is None:
             return True
         new, unmatched = self.recorder.discover(), self.recorder.unmatched()
@@ -352,7 +375,10 @@ class PlantNode(Node):
         data = serialize_message(msg)
         publisher.publish(data)
         if self.recorder is not None:
-            self.recorder.record_own(publisher, data=data)
+            try:
+                self.recorder.record_own(publisher, data=data)
+            except Exception as exc:
+                self._recording_failed(exc)
 
     def _fault(self, reason: str) -> None:
         self.fault = reason
@@ -395,6 +421,9 @@ class PlantNode(Node):
                 f'command for tick {k} from the future (last published {self.k_pub}): it answers '
                 f'a measurement this plant has not sent{self._other_measurements()}'
             )
+            return
+        if k < 0:  # (a negative stamp indexed the tick statistics from the end: a crash)
+            self._reject(f'command stamp {stamp} ns is before the first tick')
             return
         if k > self.command_tick:
             self.command[:] = effort
@@ -524,6 +553,7 @@ class PlantNode(Node):
                 'closure_error': self.sim.closure_error(),
                 'rejected_commands': self.rejected,
                 'last_rejection': self.last_rejection,
+                'recording_error': self.recording_error,
                 'commanded_by': self.gate.resolve(),
                 'foreign_commands': self.gate.refused,
                 'second_plant': self.second_plant,
@@ -575,8 +605,11 @@ class PlantNode(Node):
                     stalls=np.asarray(self.stats.stalls),
                 )
         if self.recorder is not None:
-            self.recorder.close()
-            self.get_logger().info(f'log finalised: {self.log_path}')
+            try:
+                self.recorder.close()
+                self.get_logger().info(f'log finalised: {self.log_path}')
+            except Exception as exc:
+                self.get_logger().error(f'finishing the log {self.log_path}: {exc!r}')
         self.gate.close()
         if self.recorder_node is not None:
             try:
