@@ -393,8 +393,8 @@ def test_a_plant_at_another_rate_than_the_loop_refuses_to_start(graph):
     out = graph.processes.output(graph.current_name)
     assert rc == 2, out[-3000:]
     assert re.search(
-        r'configuration error: timing\.rate: plant ticks at 500 Hz but controller, guard, '
-        r"trajectory at 1000 Hz: .* \(bringup --set '\*:timing\.rate=500'\)",
+        r'configuration error: timing\.rate: plant ticks at 500 Hz but controller, dk_observer, '
+        r"guard, trajectory at 1000 Hz: .* \(bringup --set '\*:timing\.rate=500'\)",
         out,
     ), out[-3000:]
     assert 'plant exited with code 2 (a configuration error' in out
