@@ -48,9 +48,10 @@ GID_SIZE = 16
 GUID prefix and entity id)."""
 RCL_RET_OK = 0
 RCL_RET_SUBSCRIPTION_TAKE_FAILED = 401
-ATTRIBUTION_WAIT_NS = 300_000
+ATTRIBUTION_WAIT_NS = 2_000_000
 """How long a sample may take to reach the shadow after the callback's copy (the two readers of
-one participant are filled one after the other by the same DDS thread): ~µs."""
+one participant are filled one after the other by the same DDS thread: ~µs, but a loaded host
+preempts that thread between the two; 0.3 ms was too short in a full suite run)."""
 PENDING = 64
 """Shadow samples kept while their twin has not been dispatched yet."""
 RESTART_SILENCE_NS = 200_000_000
@@ -300,8 +301,11 @@ class SourceGate:
             # Its shadow twin did not arrive within ATTRIBUTION_WAIT_NS (a loaded host preempted
             # the DDS thread between the two readers). With one publisher matched and no other
             # ever seen, it can only be that one's: refusing it would drop a good sample (the
-            # plant's first measurements while the gate leaves its fast path at start).
-            if status.current_count == 1 and not self.foreign:
+            # plant's first measurements while the gate leaves its fast path at start). Once a
+            # foreign one was seen, only while the admitted one is alive (an attributed sample
+            # of it within RESTART_SILENCE_NS): then the lone matched publisher is it.
+            recent = time.monotonic_ns() - self._adopted_seen_ns < RESTART_SILENCE_NS
+            if status.current_count == 1 and (not self.foreign or recent):
                 self.unattributed += 1
                 return True
             return self._refuse(None, 'sample not attributable to a publisher')
