@@ -22,18 +22,13 @@ its runs unless ``ROS_DOMAIN_ID`` is set. Exit code: 0, or that of the first run
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import datetime as dt
-import os
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 from hexapod_kinematics.geometry import find_config_file
-from hexapod_kinematics.ros.domain import domain_env, private_domain
+from hexapod_kinematics.ros.graph_run import graph_environment, run_bringup
 from hexapod_sim.report import format_columns, metrics_from_series, plot, read_series
 
 
@@ -80,39 +75,15 @@ def _plan(opts) -> list[Run]:
 
 
 def _bringup(run: Run, log: Path, env: dict, duration: float, program: Path) -> int:
-    argv = [sys.executable, '-m', 'hexapod_control.bringup', '--layout', run.layout]
+    args = ['--layout', run.layout]
     for s in (
         *run.sets,
         f'plant:timing.duration={duration:g}',
         f'plant:recording.path={log}',
         f'trajectory:trajectory.program={program}',
     ):
-        argv += ['--set', s]
-    print(f'\n=== {run.name}: {run.what}\n    bringup {" ".join(argv[3:])}', flush=True)
-    started = time.monotonic()
-    proc = subprocess.Popen(argv, env=env, start_new_session=True)
-    try:
-        code = proc.wait()
-    except KeyboardInterrupt:  # forward to the graph, which finalises its log
-        os.killpg(proc.pid, signal.SIGINT)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(timeout=15)
-        raise
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    print(f'=== {run.name}: exit {code} after {time.monotonic() - started:.1f} s wall', flush=True)
-    return code
-
-
-@contextlib.contextmanager
-def _environment():
-    if 'ROS_DOMAIN_ID' in os.environ:
-        yield domain_env(int(os.environ['ROS_DOMAIN_ID']))
-        return
-    with private_domain() as domain:
-        yield domain_env(domain)
+        args += ['--set', s]
+    return run_bringup(f'{run.name}: {run.what}', args, env)
 
 
 def main(argv=None) -> int:
@@ -122,7 +93,7 @@ def main(argv=None) -> int:
     runs_dir = Path(opts.runs_dir)
     runs_dir.mkdir(parents=True, exist_ok=True)
     columns, figures = {}, []
-    with _environment() as env:
+    with graph_environment() as env:
         print(
             f'demo: {program}, {opts.duration:g} s of sim time per run, '
             f'ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}'

@@ -26,21 +26,16 @@ hexapod_control), on a private ROS domain unless ``ROS_DOMAIN_ID`` is set. Files
 from __future__ import annotations
 
 import argparse
-import contextlib
 import datetime as dt
 import json
-import os
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 
 from hexapod_kinematics.geometry import PresetError, find_config_file, load_preset
-from hexapod_kinematics.ros.domain import domain_env, private_domain
+from hexapod_kinematics.ros.graph_run import graph_environment, run_bringup
 from hexapod_sim.calibration.cli import run_calibration, write_program
 from hexapod_sim.calibration.machine import (
     JOINT_AMPLITUDE,
@@ -75,41 +70,12 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _bringup_argv() -> list[str]:
-    exe = Path(sys.executable).parent / 'bringup'
-    return [str(exe)] if exe.exists() else [sys.executable, '-m', 'hexapod_control.bringup']
-
-
 def bringup(name: str, layout: str, sets: list[str], env: dict) -> int:
     """Run one graph to its end (the plant's timing.duration); returns its exit code."""
-    argv = [*_bringup_argv(), '--layout', layout]
+    args = ['--layout', layout]
     for s in sets:
-        argv += ['--set', s]
-    print(f'\n=== {name}\n    bringup {" ".join(argv[1:])}', flush=True)
-    started = time.monotonic()
-    proc = subprocess.Popen(argv, env=env, start_new_session=True)
-    try:
-        code = proc.wait()
-    except KeyboardInterrupt:  # forward to the graph, which finalises its log
-        os.killpg(proc.pid, signal.SIGINT)
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(timeout=15)
-        raise
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-    print(f'=== {name}: exit {code} after {time.monotonic() - started:.1f} s wall', flush=True)
-    return code
-
-
-@contextlib.contextmanager
-def _environment():
-    if 'ROS_DOMAIN_ID' in os.environ:
-        yield domain_env(int(os.environ['ROS_DOMAIN_ID']))
-        return
-    with private_domain() as domain:
-        yield domain_env(domain)
+        args += ['--set', s]
+    return run_bringup(name, args, env)
 
 
 def tracking(log: Path) -> dict:
@@ -217,7 +183,7 @@ def main(argv=None) -> int:
         f'{selection.observability.o1:.4g}, ends by {end:.1f} s'
     )
     machine = [f'plant:plant.true.preset={files["true.yaml"]}']
-    with _environment() as env:
+    with graph_environment() as env:
         sets = [
             '*:timing.mode=lockstep',
             f'*:timing.rate={opts.calibration_rate:g}',
