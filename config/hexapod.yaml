@@ -66,6 +66,9 @@
     controller.bandwidth: 20.0        # Hz, critically damped task-space error dynamics
     controller.integral_ratio: 0.1    # K_i = ratio * omega^3
     controller.hold_bandwidth: 10.0   # Hz, the leg hold of the watchdog and of hold mode
+    controller.interval_limit: 0.35   # rad: most omega * tau, tau = 1.5 * (interval between
+                                      # answered ticks) - tick: answering late, the bandwidths
+                                      # fall as 1 / tau (softer, not unstable)
     controller.estimate_timeout: 0.01 # s (sim); an older estimate -> hold
     controller.reference_timeout: 0.05 # s (sim); an older reference -> hold
     controller.join_position_tolerance: 0.001   # m; a controller restarted on a running loop

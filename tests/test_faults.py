@@ -116,6 +116,10 @@ class Client:
     def kinds(self):
         return [cv.status_values(s)['kind'] for s in self.statuses]
 
+    def said(self):
+        """What the trajectory node said, for a failure's message."""
+        return [(cv.status_values(s)['kind'], s.message) for s in self.statuses]
+
     def spin(self, predicate, timeout):
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
@@ -134,11 +138,38 @@ class Client:
             timeout,
         )
 
+    def trajectory_endpoints(self) -> set[bytes]:
+        """GIDs of the trajectory node's command subscription and status publisher as matched
+        here. A SIGKILLed node's endpoints stay matched until its DDS lease runs out, so a count
+        says nothing about its successor: a new GID does."""
+        topic = self.node.resolve_topic_name
+        subs = self.node.get_subscriptions_info_by_topic(topic('platform/target_pose'))
+        pubs = self.node.get_publishers_info_by_topic(topic('trajectory/status'))
+        return {bytes(e.endpoint_gid) for e in subs if e.node_name == 'trajectory'} | {
+            bytes(e.endpoint_gid) for e in pubs if e.node_name == 'trajectory'
+        }
+
     def move(self, position, timeout=60):
-        """Send a target pose; True once it is done."""
-        done = self.kinds().count('done')
-        self.pose_pub.publish(cv.pose_stamped(np.asarray(position), np.eye(3), 0))
-        return self.spin(lambda: self.kinds().count('done') > done, timeout)
+        """Send a target pose; True once it is done. A watchdog hold of the loop's own (six
+        processes at 200 Hz on a loaded 2-core VM miss ticks) is resumed as a user would: the
+        interrupted command goes on after ``controller/reset``, a rejected one is sent again.
+        What a kill does is checked by the caller, not here."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            seen = len(self.statuses)
+            self.pose_pub.publish(cv.pose_stamped(np.asarray(position), np.eye(3), 0))
+            while time.monotonic() < deadline:
+                n = len(self.statuses)
+                self.spin(lambda n=n: len(self.statuses) > n, 1.0)
+                kinds = self.kinds()[seen:]
+                if 'done' in kinds:
+                    return True
+                if 'rejected' in kinds or 'held' in kinds:
+                    self.tracking(max(1.0, deadline - time.monotonic()))
+                    if 'rejected' in kinds:
+                        break  # send it again
+                    seen = len(self.statuses)  # the interrupted command goes on
+        return False
 
     def reset_controller(self, timeout=30):
         """controller/reset until it answers success (the inputs may still be stale)."""
@@ -314,7 +345,7 @@ def test_respawned_nodes_rejoin_the_running_loop_and_the_platform_holds_meanwhil
 
     try:
         assert client.wait_running(), 'the loop did not start'
-        assert client.tracking() and client.move(T1) and client.at(T1), client.kinds()
+        assert client.tracking() and client.move(T1) and client.at(T1), client.said()
         # 1. the controller: the plant brakes, the new controller takes over
         pids = _children(bringup.pid)
         last_ok = client.sim
@@ -337,14 +368,20 @@ def test_respawned_nodes_rejoin_the_running_loop_and_the_platform_holds_meanwhil
         assert client.tracking() and client.at(T1)
         # 3. the trajectory: the new one starts at the measured pose, not at home
         pids = _children(bringup.pid)
+        old = client.trajectory_endpoints()
         os.kill(pids['trajectory'], signal.SIGKILL)
         assert respawned('trajectory', pids['trajectory'])
         assert client.spin(
             lambda: 'joined a running loop' in graph.processes.output(graph.current_name), 60
         )
-        assert client.wait_running(client.sim), 'the new trajectory node is not matched'
+        # A command sent before the new node's subscription is matched here is lost (volatile,
+        # as for any ROS client): wait for both of its endpoints, not for a count that still
+        # holds the dead node's.
+        assert client.spin(lambda: len(client.trajectory_endpoints() - old) == 2, 60), (
+            'the new trajectory node is not matched'
+        )
         assert client.tracking() and client.at(T1)
-        assert client.move(T2) and client.at(T2), client.kinds()
+        assert client.move(T2) and client.at(T2), client.said()
         graph.processes.assert_alive()
     finally:
         client.close()
@@ -375,7 +412,14 @@ def test_respawned_nodes_rejoin_the_running_loop_and_the_platform_holds_meanwhil
         if s.name == 'plant' and cv.status_values(s).get('brake') == 'True'
     ]
     first = min(b for b in brakes if b > commands[k])
-    assert first - commands[k] <= 0.05e9 + 2 * 5_000_000, (first - commands[k]) * 1e-9
+    # at the plant's first tick past the timeout (two ticks of slack): a host that stalls the
+    # plant itself moves that tick, so no tick of the plant may come between it and the brake
+    due = commands[k] + 0.05e9 + 2 * 5_000_000
+    measured = [
+        cv.stamp_to_ns(m.header.stamp) for m in _messages(log, '/hexapod/legs/joint_states')
+    ]
+    late = [t for t in measured if due < t < first]
+    assert first <= due or not late, ((first - commands[k]) * 1e-9, len(late))
     truth = _messages(log, '/hexapod/platform/pose_truth')
     p_end = cv.pose_from_msg(truth[-1].pose)[0]
     np.testing.assert_allclose(p_end, T2, atol=0.2e-3)

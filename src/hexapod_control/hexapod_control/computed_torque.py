@@ -22,6 +22,19 @@ leg-space PD around the gravity forces, so it needs no direct kinematics:
 (J⁻¹)⁻¹), so the hold has the same, well-damped, dynamics on every leg whatever the robot's size;
 ω = 2π·hold bandwidth stays well inside the tick rate, so a tick of delay keeps it stable.
 Every command is saturated at the actuator force limit.
+
+Bandwidth against the answer interval (``schedule``): both loops are sampled, and what keeps a
+sampled PD stable is ω·τ, the bandwidth times the delay from a measurement to its force (half the
+hold included). At the tick that is T/2 (the plant integrates [t_k, t_k+1] with the answer to
+t_k). When the loop cannot answer every tick (a busy host: realtime answers only the newest
+estimate, and the plant paces its measurements to the answers), answers come Δ apart, each one
+Δ − T late and held for Δ: τ = 1.5·Δ − T, and a bandwidth chosen for the tick becomes unstable.
+Seen on a 2-core VM at load 10: 200 Hz answered every 2-3 ticks, 20 Hz computed torque oscillated
+at its crossover (~40 Hz), reached the force limit within 40 ms and the platform fell into its
+lower stops. So past the design delay ω falls as 1/τ: ω_eff = ω · min(1, max(T/2, r/ω) / τ), r =
+``interval_limit`` (0.35 rad: ω_c·τ ≈ 0.72 rad, 35° of the critically damped PD's 76° phase
+margin left), K_p ∝ ω², K_d ∝ ω, K_i ∝ ω³: softer, never unstable. At the tick (Δ = T) the gains
+are exactly the configured ones, and at 1 kHz they stay so up to Δ = 2.5 ticks.
 """
 
 from __future__ import annotations
@@ -91,7 +104,10 @@ class ComputedTorqueController:
         hold_gains: HoldGains,
         force_limit,
         dt: float,
+        interval_limit: float = 0.35,
     ):
+        if not (interval_limit > 0.0):
+            raise ValueError(f'interval_limit must be > 0 rad, got {interval_limit}')
         self.model = model
         self.geometry = geometry
         self.gains = gains
@@ -117,6 +133,13 @@ class ComputedTorqueController:
         leg_inertia = J.T @ self.task_inertia_home @ J
         self.hold_stiffness = leg_inertia * w * w
         self.hold_damping = leg_inertia * 2.0 * w
+        self.interval_limit = float(interval_limit)
+        self.omega = float(np.sqrt(np.max(gains.kp)))
+        self.hold_omega = w
+        self.bandwidth_scale = 1.0  # ω_eff / ω of the servo (``schedule``)
+        self.hold_scale = 1.0  # likewise for the hold
+        self._kp, self._kd, self._ki = gains.kp, gains.kd, gains.ki
+        self._hold_k, self._hold_c = self.hold_stiffness, self.hold_damping
         self.integral = np.zeros(6)
         self.error = np.zeros(6)
         self._accel = np.zeros(6)
@@ -127,6 +150,30 @@ class ComputedTorqueController:
 
     def reset_integral(self) -> None:
         self.integral[:] = 0.0
+
+    def _scale(self, omega: float, interval_s: float) -> float:
+        delay = 1.5 * interval_s - self.dt  # the answer's delay plus half its hold
+        allowed = max(0.5 * self.dt, self.interval_limit / omega)
+        return 1.0 if delay <= allowed else allowed / delay
+
+    def schedule(self, interval_s: float) -> None:
+        """Gains for answers ``interval_s`` apart (module docstring): the configured ones up to
+        the design interval, then ω falling as 1/Δ, for the servo and the hold alike."""
+        s = self._scale(self.omega, interval_s)
+        if s != self.bandwidth_scale:
+            self.bandwidth_scale = s
+            g = self.gains
+            if s == 1.0:
+                self._kp, self._kd, self._ki = g.kp, g.kd, g.ki
+            else:
+                self._kp, self._kd, self._ki = g.kp * (s * s), g.kd * s, g.ki * (s * s * s)
+        h = self._scale(self.hold_omega, interval_s)
+        if h != self.hold_scale:
+            self.hold_scale = h
+            if h == 1.0:
+                self._hold_k, self._hold_c = self.hold_stiffness, self.hold_damping
+            else:
+                self._hold_k, self._hold_c = self.hold_stiffness * (h * h), self.hold_damping * h
 
     def _error(self, p, R, twist, p_d, R_d, twist_d, accel_d=None):
         """Servo: the commanded acceleration (``accel_d`` given) and the pose error (6,)."""
@@ -140,9 +187,9 @@ class ComputedTorqueController:
             R_d,
             twist_d,
             ff,
-            g.kp,
-            g.kd,
-            g.ki,
+            self._kp,
+            self._kd,
+            self._ki,
             g.integral_limit,
             self.integral,
             self.dt,
@@ -176,8 +223,8 @@ class ComputedTorqueController:
             self.engage_hold(leg_lengths)
         tau = (
             self.hold_forces
-            + self.hold_stiffness @ (self.hold_lengths - leg_lengths)
-            - self.hold_damping @ leg_rates
+            + self._hold_k @ (self.hold_lengths - leg_lengths)
+            - self._hold_c @ leg_rates
         )
         return self._saturate(tau)
 

@@ -24,6 +24,10 @@ returns. Its parts:
 - ``ServoLoop``: the modes (``computed_torque``, ``pd``, ``hold``), the latched hold (legs held at
   their measured lengths, no direct kinematics needed) and its reset, around the control law
   (``computed_torque.ComputedTorqueController``).
+- The answer interval: each answer's distance from the one before (ticks it could not answer),
+  rising at once, falling back by ``INTERVAL_RELEASE`` an answer; the law's gains follow it
+  (``ComputedTorqueController.schedule``: past the design interval its bandwidth falls as 1/Δ,
+  so a loop that cannot keep its rate gets softer instead of unstable).
 - Joining a running loop (a controller restarted, e.g. by ``bringup --respawn``, whose first
   answer is for a tick after 0): if the platform is farther from the reference than
   ``join_tolerance`` it holds instead (the platform was braked or held where it was while the
@@ -64,6 +68,11 @@ RESUME_ANGLE_TOLERANCE = 1e-3
 """rad: likewise for the orientation."""
 RESUME_REST_TOLERANCE = 1e-6
 """m/s and rad/s: the reference must be at rest."""
+INTERVAL_RELEASE = 0.05
+"""Per answer: how fast the answer interval the gains are scheduled on (``schedule``) comes back
+down after the loop answered late; it goes up at once."""
+INTERVAL_CAP = 20
+"""Ticks: an answer interval counts at most this long (a stall of seconds is not a rate)."""
 RESUME_LEG_RATE = 1e-4
 """m/s: ``reset`` resumes only once every leg is at rest (a hold engaged during a move settles
 first), so the pose the reference restarts at is still where the platform is when it resumes."""
@@ -248,6 +257,7 @@ class ServoLoop:
         self.events: list[str] = []  # mode changes for the node to report
         self.refused: tuple[int, str] | None = None  # (stamp, why): an estimate withheld
         self.refused_ns = -1  # the newest tick whose estimate was withheld
+        self.interval_ns = float(period_ns)  # the answer interval the gains follow
 
     # --- inputs ---------------------------------------------------------------------------
 
@@ -285,6 +295,7 @@ class ServoLoop:
         self.refused = None
         if m[0] <= self.last_answered_ns:
             return None
+        self._schedule(m[0])
         return self._answered(m[0], self.law.hold(m[1], m[2]), hold=True)
 
     def measurement(self, stamp: int, lengths: np.ndarray, rates: np.ndarray) -> Command | None:
@@ -317,6 +328,7 @@ class ServoLoop:
             if reason is not None:
                 self.enter_hold(reason)
         if self.mode == 'hold':
+            self._schedule(stamp)
             return self._answered(stamp, self.law.hold(lengths, rates), hold=True)
         return self._try_answer() if early else None
 
@@ -438,6 +450,7 @@ class ServoLoop:
         if joined is None:
             return None
         stamp, (p, R), twist, (p_d, R_d, twist_d, accel_d) = joined
+        self._schedule(stamp)
         if not self.started and stamp > 0 and self.measured is not None:
             reason = self._join_distance(p, R, p_d, R_d)
             if reason:
@@ -451,6 +464,19 @@ class ServoLoop:
             tau = self.law.pd(p, R, twist, p_d, R_d, twist_d)
         self.started = True
         return self._answered(stamp, tau, hold=False)
+
+    def _schedule(self, stamp: int) -> None:
+        """The answer interval, with the answer of ``stamp`` about to go out (module docstring);
+        the law's gains follow it."""
+        last = self.last_answered_ns
+        if last < 0 or stamp <= last:
+            return
+        period = self.join.period_ns
+        d = float(min(stamp - last, INTERVAL_CAP * period))
+        e = self.interval_ns
+        e = d if d >= e else e + INTERVAL_RELEASE * (d - e)
+        self.interval_ns = float(period) if e < 1.001 * period else e
+        self.law.schedule(self.interval_ns * 1e-9)
 
     def _join_distance(self, p, R, p_d, R_d) -> str:
         """Why joining a running loop holds ('' if the platform is at the reference)."""

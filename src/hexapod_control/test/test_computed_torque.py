@@ -1,6 +1,8 @@
 """The computed-torque core: its compiled servo equals the numpy formulas, the model inversion
 closes the loop exactly, and saturation, hold and bad model output behave."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -93,3 +95,54 @@ def test_hold_is_a_stable_leg_pd_around_gravity(model):
         previous = c.hold(lengths, rates)
     assert np.abs(lengths - target).max() < 2e-5
     assert np.abs(rates).max() < 1e-4
+
+
+@pytest.mark.parametrize(('rate', 'every'), [(200.0, 3), (1000.0, 8)])
+def test_a_loop_answering_late_gets_softer_instead_of_unstable(model, rate, every):
+    """The real plant at ``rate``, the law answering every ``every`` ticks from the true state,
+    each force applied from the last tick before the next answer (the realtime plant's pacing):
+    at the configured 20 Hz the loop oscillates into the end stops; scheduled on the interval it
+    settles a 1 mm error, never going farther."""
+    from hexapod_sim.plant import PlantConfig, PlantSimulator
+
+    T = 1.0 / rate
+
+    def run(schedule: bool):
+        c = ComputedTorqueController(
+            model, G, Gains.critically_damped(20.0, 0.1), HoldGains(10.0), 300.0, T
+        )
+        sim = PlantSimulator(PRESET, PlantConfig(dt=T))
+        sim.reset(G.home_position + np.array([0.0, 0.001, 0.0]), G.home_rotation)
+        still = (G.home_position, G.home_rotation, np.zeros(6), np.zeros(6))
+        tau, worst = c.gravity_home.copy(), 0.0
+        for _ in range(int(2.0 * rate) // every):
+            if schedule:
+                c.schedule(every * T)
+            command = c.computed_torque(sim.position, sim.rotation, sim.twist, *still)
+            for i in range(every):
+                if i == every - 1:
+                    tau = command
+                sim.step(tau)
+                if sim.end_stop_legs.any():
+                    return math.inf, math.inf, c
+            worst = max(worst, np.linalg.norm(sim.position - G.home_position))
+        return np.linalg.norm(sim.position - G.home_position), worst, c
+
+    final, worst, law = run(schedule=False)
+    assert final > 5e-3 and law.bandwidth_scale == 1.0  # unstable: it diverged or hit its stops
+    final, worst, law = run(schedule=True)
+    assert final < 5e-5 and worst < 1.05e-3, (final, worst)
+    assert 0.1 < law.bandwidth_scale < 1.0 and law.hold_scale < 1.0
+
+
+def test_at_the_tick_the_scheduled_gains_are_the_configured_ones(model):
+    c = _controller(model)
+    kp, kd = c._kp, c._kd
+    c.schedule(1e-3)  # the tick
+    c.schedule(2.5e-3)  # 1 kHz: r / ω = 2.8 ms covers a delay of 1.5 · 2.5 - 1 ms
+    assert c._kp is kp and c._kd is kd and c.bandwidth_scale == 1.0
+    c.schedule(10e-3)
+    assert c.bandwidth_scale == pytest.approx(0.35 / (2.0 * np.pi * 20.0) / 14e-3)
+    np.testing.assert_allclose(c._kp, kp * c.bandwidth_scale**2)
+    c.schedule(1e-3)
+    assert c._kp is kp and c._kd is kd

@@ -22,6 +22,10 @@ class FakeLaw:
     def __init__(self):
         self.calls = []
         self.held = None
+        self.intervals = []
+
+    def schedule(self, interval_s):
+        self.intervals.append(interval_s)
 
     def computed_torque(self, p, R, twist, p_d, R_d, twist_d, accel_d):
         self.calls.append(('ct', p[0], p_d[0], accel_d[0]))
@@ -85,6 +89,33 @@ def test_realtime_answers_the_newest_estimate_with_the_newest_reference_not_afte
     assert out.stamp == 5 * P
     assert loop.law.calls == [('ct', 5e-3 + 1e-6, 3e-3, 3.0)]  # no tick-6 reference: as is
     assert _estimate(loop, 4) is None  # older than the answered one: never answered
+
+
+def test_the_gains_follow_the_answer_interval_up_at_once_and_back_down_slowly():
+    """Answers every tick: the law is scheduled on the tick; a tick answered 4 later: on 4
+    ticks at once; then back down by INTERVAL_RELEASE an answer, snapping to the tick."""
+    from hexapod_control.servo_loop import INTERVAL_CAP, INTERVAL_RELEASE
+
+    loop = _loop(wait=False)
+    for k in (1, 2, 3):
+        loop.reference(k * P, _ref(k))
+        assert _estimate(loop, k).stamp == k * P
+    assert loop.law.intervals == [P * 1e-9, P * 1e-9]  # the first answer has no interval
+    loop.reference(7 * P, _ref(7))
+    _estimate(loop, 7)
+    assert loop.law.intervals[-1] == pytest.approx(4 * P * 1e-9)
+    expected = 4.0 * P
+    for k in range(8, 200):
+        loop.reference(k * P, _ref(k))
+        _estimate(loop, k)
+        expected = expected + INTERVAL_RELEASE * (P - expected)
+        if expected < 1.001 * P:
+            expected = float(P)
+        assert loop.law.intervals[-1] == pytest.approx(expected * 1e-9, rel=1e-12)
+    assert loop.law.intervals[-1] == P * 1e-9  # back on the tick, exactly
+    loop.reference(10_000 * P, _ref(10_000))
+    _estimate(loop, 10_000)  # a stall is not a rate: capped
+    assert loop.law.intervals[-1] == pytest.approx(INTERVAL_CAP * P * 1e-9)
 
 
 def test_the_watchdog_holds_on_a_stale_estimate_and_reset_needs_fresh_inputs():

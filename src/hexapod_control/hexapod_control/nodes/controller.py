@@ -138,8 +138,23 @@ class ControllerNode(Node):
             0.0,
             1e7,
         )
+        interval_limit = declare(
+            self,
+            'controller.interval_limit',
+            0.35,
+            'most ω·τ (rad), τ = 1.5 Δ - T the delay of answers Δ apart: past the tick the '
+            'bandwidths fall as 1/τ, so a loop that answers late gets softer, not unstable',
+            1e-3,
+            10.0,
+        )
         self.law = ComputedTorqueController(
-            self.model, preset.geometry, gains, hold, force_limit, self.period_ns * 1e-9
+            self.model,
+            preset.geometry,
+            gains,
+            hold,
+            force_limit,
+            self.period_ns * 1e-9,
+            interval_limit,
         )
         estimate_timeout_ns = int(
             1e9
@@ -405,6 +420,8 @@ class ControllerNode(Node):
             'stamp_ns': stamp, 'mode': loop.mode, 'hold_reason': loop.hold_reason,
             'resuming': bool(loop.resuming), 'resume_id': loop.resumes,
             'saturated': self.law.saturated,
+            'answer_interval': loop.interval_ns * 1e-9,
+            'bandwidth_scale': self.law.bandwidth_scale,
             'position_error': float(np.linalg.norm(e[:3])),
             'orientation_error': float(np.linalg.norm(e[3:])), **self.counts,
         }  # fmt: skip
