@@ -68,6 +68,7 @@
     controller.hold_bandwidth: 10.0   # Hz, the leg hold of the watchdog and of hold mode
     controller.estimate_timeout: 0.01 # s (sim); an older estimate -> hold
     controller.reference_timeout: 0.05 # s (sim); an older reference -> hold
+    controller.measurement_timeout: 0.2 # s (steady clock), realtime: no measurement -> hold; 0 off
     controller.join_position_tolerance: 0.001   # m; a controller restarted on a running loop
     controller.join_orientation_tolerance: 0.01 # rad  this far from the reference holds
     controller.max_stamp_gap: 10.0    # s: a measurement or reference further ahead is refused

@@ -17,6 +17,8 @@ returns. Its parts:
   the estimate is old only because nobody ran; a dead observer misses measurement after
   measurement. Age is judged at the measurement before the newest one: after a stall the
   newest measurement can reach the controller before the estimate computed from it.
+- ``MeasurementSilence`` (realtime): no measurement at all for ``measurement_timeout`` while
+  the controller runs (a cut link, a dead plant) holds too; ``Watchdog`` alone never judges then.
 - An estimate the observer withholds because its certificate refused it (``estimate_refused``:
   another assembly mode cannot be excluded) is a reason to hold at once, on the tick it names:
   the hold answers that tick with the legs held at that tick's measured lengths, whichever of the
@@ -204,6 +206,46 @@ class Watchdog:
         return None
 
 
+class MeasurementSilence:
+    """Realtime: the measurements stopped while this process ran (a cut link to the plant's
+    host, a dead plant). ``Watchdog`` cannot see it: it runs at measurements, and when none
+    come the estimate is never judged (after the link is back, the measurement and its estimate
+    resume together, so nothing looks old). Fed with a steady clock (integer ns): ``measured``
+    at every measurement, ``update`` from a timer; ``update`` returns the hold reason once the
+    newest measurement is ``timeout_ns`` old.
+
+    Silence counts only while this process runs: an ``update`` more than ``late_ns`` after the
+    previous one means the process did not (the host stalled it, and the measurements of that
+    time may still be in its queue), so the silence restarts there, as ``Watchdog`` does not
+    count age a stall made either. Before the first measurement, or with ``timeout_ns`` 0,
+    nothing is judged.
+    """
+
+    def __init__(self, timeout_ns: int, late_ns: int):
+        self.timeout_ns = int(timeout_ns)
+        self.late_ns = int(late_ns)
+        self.since_ns: int | None = None  # the newest measurement, or the end of a stall
+        self.previous_update_ns: int | None = None
+
+    def measured(self, now_ns: int) -> None:
+        self.since_ns = now_ns
+
+    def update(self, now_ns: int) -> str | None:
+        """The reason to hold at ``now_ns``, or None."""
+        previous, self.previous_update_ns = self.previous_update_ns, now_ns
+        if self.timeout_ns <= 0 or self.since_ns is None:
+            return None
+        if previous is not None and now_ns - previous > self.late_ns:
+            self.since_ns = max(self.since_ns, now_ns)  # this process did not run meanwhile
+        silent = now_ns - self.since_ns
+        if silent < self.timeout_ns:
+            return None
+        return (
+            f'estimate stale: no measurement for {silent * 1e-9:.3f} s '
+            '(the plant, or the link to its host, is gone)'
+        )
+
+
 class ServoLoop:
     """When to answer which tick, and when to hold, around the control law ``law``.
 
@@ -337,6 +379,17 @@ class ServoLoop:
         self.resuming = ''
         self.law.engage_hold(self.measured[1], *self.join.newest_pose())
         self.events.append(f'hold: {reason}')
+
+    def measurements_stopped(self, reason: str | None) -> None:
+        """``MeasurementSilence``'s verdict: hold with ``reason`` (once the loop runs; a hold
+        stays as it is)."""
+        if (
+            reason is not None
+            and self.started
+            and self.mode != 'hold'
+            and self.measured is not None
+        ):
+            self.enter_hold(reason)
 
     def reset(self, configured_mode: str) -> tuple[bool, str]:
         """Leave a hold once the inputs are fresh, without a step: ask for the reference to

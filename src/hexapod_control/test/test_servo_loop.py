@@ -9,7 +9,7 @@ import itertools
 import numpy as np
 import pytest
 
-from hexapod_control.servo_loop import ServoLoop, TickJoin, Watchdog
+from hexapod_control.servo_loop import MeasurementSilence, ServoLoop, TickJoin, Watchdog
 from hexapod_kinematics.tick_answers import TickAnswers
 
 P = 1_000_000  # 1 kHz, ns
@@ -109,6 +109,49 @@ def test_the_watchdog_holds_on_a_stale_estimate_and_reset_needs_fresh_inputs():
     ok, why = loop.reset('computed_torque')
     assert ok and why == 'resumed computed_torque' and loop.law.held is None
     assert ('reset_integral',) in loop.law.calls
+
+
+def test_measurements_that_stop_while_the_controller_runs_hold_and_a_stall_does_not():
+    """A cut link: the controller's timer runs on time (every 25 ms) and no measurement comes;
+    the hold comes once the newest is 0.1 s old. A stall of the controller's own process (a
+    timer 0.3 s late) restarts the silence: what came meanwhile may still wait in its queue."""
+    ms = 1_000_000
+    silence = MeasurementSilence(100 * ms, 50 * ms)
+    assert silence.update(0) is None  # nothing measured yet: nothing judged
+    silence.measured(10 * ms)
+    for t in range(35, 110, 25):  # 35, 60, 85 ms: 75 ms and less without a measurement
+        assert silence.update(t * ms) is None
+    reason = silence.update(110 * ms)
+    assert reason == (
+        'estimate stale: no measurement for 0.100 s (the plant, or the link to its host, is gone)'
+    )
+    silence.measured(120 * ms)
+    assert silence.update(135 * ms) is None
+    assert silence.update(435 * ms) is None  # 0.3 s late: this process did not run
+    for t in (460, 485, 510):
+        assert silence.update(t * ms) is None
+    assert silence.update(535 * ms) is not None  # 0.1 s of silence since it runs again
+    assert MeasurementSilence(0, 50 * ms).update(10**12) is None  # 0: off
+
+
+def test_the_silence_holds_a_running_loop_once_and_the_next_measurement_gets_held_legs():
+    loop = _loop(wait=False)
+    lengths = np.full(6, 0.5)
+    loop.measurements_stopped('estimate stale: no measurement')  # not started: nothing
+    assert loop.mode == 'computed_torque'
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.measurement(k * P, lengths, np.zeros(6))
+        assert _estimate(loop, k) is not None
+    loop.measurements_stopped(None)
+    assert loop.mode == 'computed_torque'
+    loop.measurements_stopped('estimate stale: no measurement for 0.100 s')
+    assert loop.mode == 'hold' and loop.hold_reason.startswith('estimate stale: no measurement')
+    assert loop.events == ['hold: estimate stale: no measurement for 0.100 s']
+    loop.measurements_stopped('estimate stale: no measurement for 0.200 s')  # held: unchanged
+    assert loop.hold_reason.endswith('0.100 s') and len(loop.events) == 1
+    out = loop.measurement(300 * P, lengths, np.zeros(6))  # the link is back: legs held
+    assert out.hold and out.stamp == 300 * P
 
 
 def test_after_a_stall_the_newest_measurement_may_come_before_its_estimate_without_a_hold():

@@ -15,7 +15,10 @@ ones, or ones more than ``controller.max_stamp_gap`` ahead, change nothing;
 ``hexapod_kinematics.stamps``); an estimate is answered only once its measurement has been seen;
 a reference stamped more than ``controller.max_stamp_gap`` ahead of the measurements is refused.
 ``observer/status`` (dk_observer): an estimate withheld because its certificate refused it
-(reason ``uncertified``) holds the legs at once.
+(reason ``uncertified``) holds the legs at once. In realtime, no measurement at all for
+``controller.measurement_timeout`` (steady clock, 0.2 s) while the node runs holds too
+(``servo_loop.MeasurementSilence``: a cut link to the plant's host, a dead plant; the watchdog
+alone runs at measurements and would not see it).
 
 A thin shell: which tick to answer with which inputs, the watchdog and the modes are
 ``servo_loop.ServoLoop``; the control law is ``computed_torque.ComputedTorqueController``; a
@@ -25,17 +28,20 @@ reads and writes CDR bytes (``hexapod_kinematics.ros.cdr``).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TwistStamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from hexapod_control.computed_torque import MODES, ComputedTorqueController, Gains, HoldGains
-from hexapod_control.servo_loop import Command, ServoLoop
+from hexapod_control.servo_loop import Command, MeasurementSilence, ServoLoop
 from hexapod_kinematics.dynamics import MODELS, build_model
 from hexapod_kinematics.geometry import LEG_NAMES
 from hexapod_kinematics.ros import cdr
@@ -213,6 +219,21 @@ class ControllerNode(Node):
             join_tolerance=join_tolerance,
             resume_timeout_ns=resume_timeout_ns,
         )
+        silence_s = declare(
+            self,
+            'controller.measurement_timeout',
+            0.2,
+            'realtime: no measurement for this long while the node runs (steady clock: a cut '
+            'link, a dead plant) → hold; 0 = off, s',
+            0.0,
+            10.0,
+        )
+        self.silence = None
+        if timing_mode == 'realtime' and silence_s > 0:
+            period_s = silence_s / 4
+            self.silence = MeasurementSilence(int(1e9 * silence_s), int(2e9 * period_s))
+            steady = Clock(clock_type=ClockType.STEADY_TIME)
+            self.create_timer(period_s, self.on_silence_check, clock=steady)
         self.answers = TickAnswers(depth=1)
         self.counts = {
             'commands': 0, 'hold_commands': 0, 'rejected_inputs': 0, 'saturated': 0,
@@ -353,6 +374,8 @@ class ControllerNode(Node):
                 self.loop.restart()
                 self.answers.clear()
             stream.commit(stamp)
+        if self.silence is not None:
+            self.silence.measured(time.monotonic_ns())
         again = self.answers.recall(stamp) if self.loop.mode == 'hold' else None
         if again is not None:
             self.pub.publish(again)  # a repeated tick: the same answer again
@@ -361,6 +384,12 @@ class ControllerNode(Node):
         if self.loop.events:
             self._report_events(stamp)
         self._send(command)
+
+    def on_silence_check(self) -> None:
+        """Realtime: no measurement for ``controller.measurement_timeout`` holds the legs."""
+        self.loop.measurements_stopped(self.silence.update(time.monotonic_ns()))
+        if self.loop.events:
+            self._report_events(max(self.loop.newest_measurement_ns, 0))
 
     def _report_events(self, stamp: int) -> None:
         """Mode changes (hold, resuming, resumed) go to the log and to controller/status at
