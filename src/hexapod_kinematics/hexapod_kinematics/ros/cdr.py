@@ -25,7 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hexapod_kinematics.ros.cdr_kernels import put
+from hexapod_kinematics.ros.cdr_kernels import put, put_stamped
 
 ENCAPSULATION = b'\x00\x01\x00\x00'
 _I32 = struct.Struct('<i')
@@ -331,6 +331,30 @@ class _Template:
     def _stamp(self, ns: int) -> None:
         _TIME.pack_into(self.buf, self.stamp, *divmod(int(ns), 1_000_000_000))
 
+    def _fill(self, ns: int, at0=0, v0=None, at1=0, v1=None, at2=0, v2=None) -> None:
+        """The stamp and up to three float fields in one compiled call (``put_stamped``): the
+        same bytes as ``_stamp`` and ``_put`` each (a stamp ``_TIME`` cannot hold raises as
+        there)."""
+        sec, nanosec = divmod(int(ns), 1_000_000_000)
+        if not -0x80000000 <= sec <= 0x7FFFFFFF:
+            _TIME.pack_into(self.buf, self.stamp, sec, nanosec)  # raises struct.error
+        put_stamped(
+            self.view, self.stamp, sec, nanosec,
+            at0, _f64(v0), at1, _f64(v1), at2, _f64(v2),
+        )  # fmt: skip
+
+
+_NONE = np.empty(0)
+
+
+def _f64(values) -> np.ndarray:
+    """``values`` as float64 for ``put`` (no copy when they are; None: nothing to write)."""
+    if values is None:
+        return _NONE
+    if type(values) is not np.ndarray or values.dtype != np.float64:
+        return np.asarray(values, dtype=np.float64)
+    return values
+
 
 # --- rosgraph_msgs/Clock -------------------------------------------------------------------------
 
@@ -374,12 +398,18 @@ class JointStateEncoder(_Template):
         super().__init__(w, stamp)
 
     def encode(self, stamp_ns: int, position=None, velocity=None, effort=None) -> bytes:
-        self._stamp(stamp_ns)
-        for offset, on, values in zip(
-            self.offsets, self.present, (position, velocity, effort), strict=True
-        ):
-            if on:
-                self._put(offset, values)
+        (a, b, c), (pa, pb, pc) = self.offsets, self.present
+        if (pa and position is None) or (pb and velocity is None) or (pc and effort is None):
+            self._stamp(stamp_ns)  # a present field without values: fails as ``_put`` does
+            for offset, on, values in zip(
+                self.offsets, self.present, (position, velocity, effort), strict=True
+            ):
+                if on:
+                    self._put(offset, values)
+        self._fill(
+            stamp_ns, a, position if pa else None, b, velocity if pb else None,
+            c, effort if pc else None,
+        )  # fmt: skip
         return bytes(self.buf)
 
 

@@ -103,6 +103,25 @@ def put_pose(buf, at, p, R) -> None:  # pragma: no cover - compiled
     quaternion_from_matrix(R, dst, 3)
 
 
+@njit(cache=True)
+def _put_time(buf, at, sec, nanosec) -> None:  # pragma: no cover - compiled
+    """builtin_interfaces/Time (int32 sec, uint32 nanosec, little-endian) at byte ``at``."""
+    buf[at : at + 4].view(np.int32)[0] = sec
+    buf[at + 4 : at + 8].view(np.uint32)[0] = nanosec
+
+
+@njit(cache=True)
+def put_stamped(
+    buf, stamp_at, sec, nanosec, at0, v0, at1, v1, at2, v2
+) -> None:  # pragma: no cover
+    """One message's variable fields in one call: the stamp, then up to three float fields
+    (``put`` each; an empty array writes nothing). The caller checked that sec/nanosec fit."""
+    _put_time(buf, stamp_at, sec, nanosec)
+    put(buf, at0, v0)
+    put(buf, at1, v1)
+    put(buf, at2, v2)
+
+
 # --- whole messages -------------------------------------------------------------------------
 
 

@@ -24,10 +24,11 @@ _registry: weakref.WeakSet[LoopPublisher] = weakref.WeakSet()
 class LoopPublisher:
     """A publisher of CDR bytes (``publish(data)``) with an optional tap."""
 
-    __slots__ = ('__weakref__', 'context', 'msg_type', 'publisher', 'tap', 'topic')
+    __slots__ = ('__weakref__', '_handle', 'context', 'msg_type', 'publisher', 'tap', 'topic')
 
     def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile):
         self.publisher = node.create_publisher(msg_type, topic, qos)
+        self._handle = self.publisher.handle  # rclpy's own publish() ends in its publish_raw
         self.topic = self.publisher.topic_name  # fully qualified
         self.msg_type = msg_type
         self.context = node.context
@@ -35,7 +36,12 @@ class LoopPublisher:
         _registry.add(self)
 
     def publish(self, data: bytes) -> None:
-        self.publisher.publish(data)
+        if type(data) is bytes:  # what Publisher.publish does for bytes, without its checks
+            handle = self._handle
+            with handle:
+                handle.publish_raw(data)
+        else:
+            self.publisher.publish(data)  # a message object, or a TypeError
         tap = self.tap
         if tap is not None:
             tap(data)
