@@ -190,6 +190,21 @@ class LogSink:
         self._queued += len(data) + _MESSAGE.size
         self._count += 1
 
+    def tap_for(self, channel: int, clock):
+        """``write(channel, clock(), data)`` as one closure (a loop publisher's tap: the same
+        record, without the bound-method and partial calls per message)."""
+        parts, pack, size = self._parts, _MESSAGE.pack, _MESSAGE.size
+
+        def tap(data: bytes) -> None:
+            if self._finished:
+                raise LogError(f'{self.path}: the log is finished')
+            parts.append(pack(b'M', channel, clock(), DERIVE, len(data)))
+            parts.append(data)
+            self._queued += len(data) + size
+            self._count += 1
+
+        return tap
+
     def _queue(self, *parts: bytes) -> None:
         self._parts.extend(parts)
         self._queued += sum(len(p) for p in parts)

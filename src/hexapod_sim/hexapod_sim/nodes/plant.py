@@ -192,6 +192,7 @@ class PlantNode(Node):
         from hexapod_sim.ros.recorder import TopicRecorder
 
         target = Path(path) if path else default_log_path(directory)
+        scheduler = self.scheduler
         writer = LogSink(target, compression=compression, chunk_size=RECORD_CHUNK_SIZE)
         self.log_path = target
         self.get_logger().info(f'recording to {target}')
@@ -205,7 +206,7 @@ class PlantNode(Node):
             self.recorder_node,
             writer,
             namespace=self.get_namespace().strip('/') or None,
-            clock=lambda: self.sim_time_ns,
+            clock=lambda: scheduler.sim_time_ns,  # one property, not two, per message
             own=(self.diag_pub,),
             depth=RECORD_DEPTH,
             polled=True,

@@ -422,8 +422,11 @@ class TopicRecorder:
         derives = getattr(self.writer, 'derives_publish_time', False)
         for lp in publishers:
             cid, stamped = self.add_own(lp.publisher)
-            tapped = self._tapped_derived if derives else self._tapped
-            lp.tap = functools.partial(tapped, cid, stamped)
+            if derives and self._fixed_clock is not None and hasattr(self.writer, 'tap_for'):
+                lp.tap = self.writer.tap_for(cid, self._fixed_clock)  # what _tapped_derived does
+            else:
+                tapped = self._tapped_derived if derives else self._tapped
+                lp.tap = functools.partial(tapped, cid, stamped)
             self._taps.append(lp)
 
     def _tapped(self, cid: int, stamped: bool, data: bytes) -> None:
