@@ -73,6 +73,8 @@
     controller.max_stamp_gap: 10.0    # s: a measurement or reference further ahead is refused
     controller.resume_timeout: 1.0    # s (sim): controller/reset waits this long for the reference
                                       # to restart at the measured pose, else stays held
+    controller.brake_timeout: 0.05    # s (sim), = plant.command_timeout: no answer for this long
+                                      # (host stall, starved loop): the plant braked -> hold
     # controller.wait_for_reference: auto   # wait for the tick's reference in lockstep
     # model.payload_mass, model.payload_com: the controller's own payload estimate (kg, m)
 
@@ -87,6 +89,8 @@
                                       # the next ones back this long at most (0: every tick)
     timing.start_timeout: 120.0       # s (wall) to wait for the loop to close at start
     plant.command_timeout: 0.05       # s (sim) without commands -> brake
+    plant.release_lag: 0.01           # s (sim): only a command answering a braked measurement at
+                                      # most this old releases the brake (commands, plant/reset)
     plant.end_stops: true             # limit switches at the stroke ends: brake, latched until
                                       # plant/reset (std_srvs/Trigger)
     plant.integrator: rk4             # Runge-Kutta-Munthe-Kaas 4 (or semi_implicit_euler: 3x faster,

@@ -403,6 +403,162 @@ def test_end_stop_latches_the_brake_until_plant_reset(
         probe.close()
 
 
+class LateProbe(Probe):
+    """A probe whose policy may answer an older measurement: ``policy(t, lengths, rates)``
+    returns forces (answering this measurement), ``(stamp_ns, forces)`` or None."""
+
+    def on_joints(self, msg):
+        self.received.append(msg)
+        stamp, lengths, rates, _ = cv.legs_from_joint_state(msg, require_velocity=True)
+        command = self.policy(stamp * 1e-9, lengths, rates)
+        if command is None:
+            return
+        answered, forces = command if isinstance(command, tuple) else (stamp, command)
+        out = cv.joint_state(answered, effort=forces)
+        self.pub.publish(out)
+        self.sent.append(out)
+
+
+def _held(probe, start_ns, end_ns):
+    """(n, largest range of any coordinate) of the true positions in [start_ns, end_ns]."""
+    held = np.array([p for s, p in sorted(probe.truth.items()) if start_ns <= s <= end_ns])
+    return len(held), float(np.ptp(held, axis=0).max()) if len(held) else 0.0
+
+
+def test_a_late_command_does_not_release_the_brake_of_a_starved_loop(
+    node_processes, rclpy_context, spin, tmp_path
+):
+    """The loop starves (no command for command_timeout: the brake engages); then a command
+    comes that answers a measurement from before the brake (computed for the platform in
+    motion; here a 150 N push): it is held but does not release the brake, the platform stays
+    where the brake stopped it. Commands answering the braked measurements in time release it.
+    (Before: the late command released the brake and pushed the platform open-loop until the
+    next timeout; on a loaded host the fuzzer drove it into its stops that way.)"""
+    seen = {}
+
+    def policy(t, lengths, rates):
+        seen[round(t * 1e3)] = t
+        if t < 0.2:
+            return HOLD
+        if t < 0.35:
+            return None  # starved
+        if t < 0.352:
+            return (220_000_000, HOLD + 150.0)  # answers tick 0.220 s, before the brake
+        if t < 0.45:
+            return None
+        return HOLD  # answering in time again
+
+    probe = LateProbe(rclpy_context, policy)
+    try:
+        _start_plant(
+            node_processes,
+            tmp_path,
+            '-p',
+            'timing.mode:=lockstep',
+            '-p',
+            'timing.duration:=0.7',
+            '-p',
+            'timing.lockstep_timeout:=0.003',
+            '-p',
+            'plant.command_timeout:=0.05',
+        )
+        _run_until_exit(probe, node_processes, spin)
+        out = node_processes.output('plant')
+        # braked from ~0.25 s (0.05 s after the last command) until the probe answers at 0.45 s
+        n, moved = _held(probe, 260_000_000, 450_000_000)
+        assert n > 20 and moved < 1e-12, f'the platform moved {moved} m while braked'
+        assert 'brake engaged' in out, out[-3000:]
+        assert 'brake kept engaged' in out and 'before the brake engaged' in out, out[-3000:]
+        assert 'commands resumed: brake released' in out, out[-3000:]
+        t_end = max(probe.truth)
+        assert np.linalg.norm(probe.truth[t_end] - HOME) < 1e-3, probe.truth[t_end] - HOME
+    finally:
+        probe.close()
+
+
+def test_plant_reset_is_refused_while_the_loop_is_starved(
+    node_processes, rclpy_context, spin, tmp_path
+):
+    """An end stop latched (a probe pushed the platform up into it), then the loop starves: the
+    fuzzer's situation on a loaded host. plant/reset is refused, saying why and what to do; the
+    brake stays on and the platform where it stopped. A command that answers a measurement
+    older than plant.release_lag does not make it live either. Once commands answer the braked
+    measurements in time, plant/reset clears the fault and a leg PD brings the platform home.
+    (Before: every reset released the brake into the silent loop; gravity and the held command
+    moved the legs further out, tripping the switch again, hundreds of times.)"""
+    from std_srvs.srv import Trigger
+
+    g = PRESET.geometry
+    rho_home = leg_lengths(g, HOME, g.home_rotation)
+    state = {'phase': 'push', 'late': None}
+    last = {}
+
+    def policy(t, lengths, rates):
+        last['t'] = t
+        if state['phase'] == 'push':
+            return HOLD + 200.0
+        if state['phase'] == 'silent':
+            return None
+        if state['phase'] == 'late':  # one command, for a measurement 20 ms old
+            state['phase'] = 'silent'
+            return (round((t - 0.02) * 1e9 / 1e6) * 1_000_000, HOLD)
+        return HOLD + 2e3 * (rho_home - lengths) - 60.0 * rates  # back home
+
+    probe = LateProbe(rclpy_context, policy)
+    reset = probe.node.create_client(Trigger, 'plant/reset')
+
+    def faulted():
+        return 'end stop' in str(probe.plant_status().get('fault', ''))
+
+    def call_reset():
+        assert reset.wait_for_service(timeout_sec=10)
+        future = reset.call_async(Trigger.Request())
+        assert spin(probe.executor, future.done, timeout=30)
+        return future.result()
+
+    try:
+        _start_plant(
+            node_processes,
+            tmp_path,
+            '-p',
+            'timing.mode:=lockstep',
+            '-p',
+            'timing.duration:=6.0',
+            '-p',
+            'timing.lockstep_timeout:=0.003',
+        )
+        assert spin(probe.executor, faulted, timeout=60), node_processes.output('plant')[-3000:]
+        state['phase'] = 'silent'
+        t_fault = cv.stamp_to_ns(probe.diagnostics[-1].header.stamp)
+        spin(probe.executor, lambda: max(probe.truth) > t_fault + 0.2e9, timeout=60)
+        answer = call_reset()
+        assert not answer.success, answer.message
+        assert 'refused' in answer.message and 'stays latched' in answer.message, answer.message
+        assert 'then plant/reset' in answer.message, answer.message
+        state['phase'] = 'late'
+        spin(probe.executor, lambda: state['phase'] == 'silent', timeout=30)
+        answer = call_reset()
+        assert not answer.success and 'not keeping up' in answer.message, answer.message
+        t_refused = max(probe.truth)
+        spin(probe.executor, lambda: max(probe.truth) > t_refused + 0.2e9, timeout=60)
+        n, moved = _held(probe, t_fault + 10_000_000, max(probe.truth))
+        assert n > 20 and moved < 1e-12, f'the platform moved {moved} m while latched'
+        assert faulted(), probe.plant_status()
+
+        state['phase'] = 'home'
+        spin(probe.executor, lambda: max(probe.truth) > t_refused + 0.4e9, timeout=60)
+        answer = call_reset()
+        assert answer.success and 'end stop' in answer.message, answer.message
+        _run_until_exit(probe, node_processes, spin)
+        end = probe.truth[max(probe.truth)]
+        assert np.linalg.norm(end - HOME) < 1e-3, f'not back home after the reset: {end - HOME}'
+        assert not faulted(), probe.plant_status()
+        out = node_processes.output('plant')
+        assert out.count('; latched until plant/reset') == 1, out[-3000:]  # tripped once
+    finally:
+        probe.close()
+
+
 def test_recover_rewrites_the_killed_plant_log_for_every_reader(
     node_processes, rclpy_context, spin, tmp_path
 ):

@@ -17,6 +17,14 @@ returns. Its parts:
   the estimate is old only because nobody ran; a dead observer misses measurement after
   measurement. Age is judged at the measurement before the newest one: after a stall the
   newest measurement can reach the controller before the estimate computed from it.
+- A gap of more than ``brake_timeout_ns`` (the plant's ``plant.command_timeout``) between the
+  tick answered last and a new measurement is a reason to hold at once: the host stalled or the
+  loop was starved that long, so the plant has braked (it brakes when the newest command answers
+  a measurement that old). The reference went on meanwhile without the platform; answering with
+  the control law would step towards it (saturated forces on a 1 kg platform, which a further
+  stall holds open-loop: found by the fuzzer on a loaded host, 33 mm into the lower stops in
+  45 ms). Held, the answer is the leg hold at the braked lengths, which releases the brake
+  without moving; ``controller/reset`` resumes from the measured pose.
 - An estimate the observer withholds because its certificate refused it (``estimate_refused``:
   another assembly mode cannot be excluded) is a reason to hold at once, on the tick it names:
   the hold answers that tick with the legs held at that tick's measured lengths, whichever of the
@@ -223,6 +231,7 @@ class ServoLoop:
         min_measurements: int = 5,
         join_tolerance: tuple[float, float] = (1e-3, 1e-2),
         resume_timeout_ns: int = 1_000_000_000,
+        brake_timeout_ns: int = 0,
     ):
         if mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
@@ -241,6 +250,8 @@ class ServoLoop:
         self.measured: tuple | None = None  # (stamp, lengths, rates), the newest
         self.newest_measurement_ns = -1
         self.resume_timeout_ns = int(resume_timeout_ns)
+        self.brake_timeout_ns = int(brake_timeout_ns)
+        """A gap between answers longer than this (the plant's command timeout) holds; 0: off."""
         self.resuming = ''  # the mode to resume once the reference is at the measured pose
         self.resume_pose: tuple | None = None  # (p, R) the reference is asked to restart at
         self._resume_deadline = 0
@@ -306,6 +317,10 @@ class ServoLoop:
         if self.mode == 'hold' and self.resuming and self._resume_due(stamp):
             return self._try_answer()
         if self.mode != 'hold':
+            reason = self._starved(stamp)
+            if reason:
+                self.enter_hold(reason)
+        if self.mode != 'hold':
             j = self.join
             reason = self.watchdog.stale(
                 previous,
@@ -319,6 +334,18 @@ class ServoLoop:
         if self.mode == 'hold':
             return self._answered(stamp, self.law.hold(lengths, rates), hold=True)
         return self._try_answer() if early else None
+
+    def _starved(self, stamp: int) -> str:
+        """Why the measurement ``stamp`` shows the plant braked for want of answers ('' if it
+        does not): more than ``brake_timeout_ns`` after the tick answered last."""
+        gap = stamp - self.last_answered_ns
+        if not self.brake_timeout_ns or self.last_answered_ns < 0 or gap <= self.brake_timeout_ns:
+            return ''
+        return (
+            f'no answer for {gap * 1e-9:.3f} s (the host stalled or the loop was starved): the '
+            f'plant brakes after {self.brake_timeout_ns * 1e-9:g} s without commands and the '
+            'reference went on without the platform'
+        )
 
     def restart(self) -> None:
         """The measurement stream restarted (e.g. earlier stamps: a new plant run): forget the

@@ -126,6 +126,37 @@ def test_after_a_stall_the_newest_measurement_may_come_before_its_estimate_witho
     assert loop.measurement(43 * P, lengths, np.zeros(6)) is None and loop.mode != 'hold'
 
 
+def test_a_gap_the_plant_brakes_on_holds_and_answers_with_the_legs_held():
+    """No answer for longer than the plant's command timeout (a host stall, a starved loop):
+    the plant braked, the reference went on without the platform; the loop holds at the next
+    measurement and answers it with the hold (no step towards the reference), and reset resumes
+    from the measured pose. A shorter gap changes nothing (as above)."""
+    loop = ServoLoop(FakeLaw(), P, False, 10 * P, 50 * P, brake_timeout_ns=50 * P)
+    lengths = np.full(6, 0.5)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.measurement(k * P, lengths, np.zeros(6))
+        assert not _estimate(loop, k).hold
+    assert loop.measurement(52 * P, lengths, np.zeros(6)) is None  # 50 ms: not yet
+    loop.reference(52 * P, _ref(52))
+    assert not _estimate(loop, 52).hold and loop.mode == 'computed_torque'
+    out = loop.measurement(103 * P, lengths, np.zeros(6))  # 51 ms after tick 52's answer
+    assert loop.mode == 'hold' and 'no answer for 0.051 s' in loop.hold_reason
+    assert 'plant brakes after 0.05 s' in loop.hold_reason
+    assert out.hold and out.stamp == 103 * P and loop.law.held == 0.5
+    loop.reference(103 * P, _ref(103))
+    assert _estimate(loop, 103) is None  # held: the estimate does not command
+    ok, why = loop.reset('computed_torque')
+    assert ok and why == 'resumed computed_torque'  # the reference is at the measured pose
+    off = ServoLoop(FakeLaw(), P, False, 10 * P, 50 * P)  # brake_timeout 0: off
+    off.reference(0, _ref(0))
+    off.measurement(0, lengths, np.zeros(6))
+    _estimate(off, 0)
+    off.reference(200 * P, _ref(200))
+    off.measurement(200 * P, lengths, np.zeros(6))
+    assert off.mode == 'computed_torque'
+
+
 def test_a_busy_graph_is_not_a_dead_observer():
     """Sim time ran on 30 ms while the whole graph (one thread) was busy: the controller saw
     one measurement in that time, as the observer did; no hold. A silent observer: hold."""

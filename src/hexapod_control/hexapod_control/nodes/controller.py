@@ -14,6 +14,8 @@ Inputs: measurements only from the plant (``ros.sources.SourceGate``) and in sta
 ones, or ones more than ``controller.max_stamp_gap`` ahead, change nothing;
 ``hexapod_kinematics.stamps``); an estimate is answered only once its measurement has been seen;
 a reference stamped more than ``controller.max_stamp_gap`` ahead of the measurements is refused.
+A measurement more than ``controller.brake_timeout`` (the plant's ``plant.command_timeout``)
+after the tick answered last holds at once: the plant braked meanwhile (``ServoLoop``).
 ``observer/status`` (dk_observer): an estimate withheld because its certificate refused it
 (reason ``uncertified``) holds the legs at once.
 
@@ -182,6 +184,11 @@ class ControllerNode(Node):
             self, 'controller.resume_timeout', 1.0,
             'controller/reset: most sim time to wait for the reference at the measured pose, s',
             0.0, 60.0))  # fmt: skip
+        brake_timeout_ns = int(1e9 * declare(
+            self, 'controller.brake_timeout', 0.05,
+            "the plant's plant.command_timeout: a measurement this long (sim) after the tick "
+            'answered last means the plant braked: hold until controller/reset, s (0: off)',
+            0.0, 60.0))  # fmt: skip
         self.stream = StampStream(max_gap_ns)
 
         join_tolerance = (
@@ -212,6 +219,7 @@ class ControllerNode(Node):
             mode,
             join_tolerance=join_tolerance,
             resume_timeout_ns=resume_timeout_ns,
+            brake_timeout_ns=brake_timeout_ns,
         )
         self.answers = TickAnswers(depth=1)
         self.counts = {

@@ -17,13 +17,23 @@ Timing (``timing.mode``, ``realtime`` or ``lockstep``, with a start handshake an
 warm-up) is ``hexapod_sim.scheduler.TickScheduler``; this node is its ``TickIO``: it measures,
 publishes, integrates and records when the scheduler says so, and runs the loop (``run``).
 
-Safety: commands that stop for ``command_timeout`` (sim time) engage the brake (the legs are
-locked); a new valid command releases it. A leg leaving its stroke trips its limit switch
-(``plant.end_stops``) and a step that cannot be integrated (a singularity) stops the simulation:
-both engage the brake as a latched fault, reported on ``/diagnostics`` (ERROR, ``fault``), that
-only ``plant/reset`` (std_srvs/Trigger) clears; time goes on meanwhile. A command with wrong
-names/sizes, NaN, or a stamp that is no tick is rejected with a diagnostic and the previous
-command is held.
+Safety: commands that stop for ``command_timeout`` (sim time; the newest command answers a
+measurement that old) engage the brake (the legs are locked), checked at every tick integrated,
+published or not (a plant that overslept integrates the lost ticks with the held command). A leg
+leaving its stroke trips its limit switch (``plant.end_stops``) and a step that cannot be
+integrated (a singularity) stops the simulation: both engage the brake as a latched fault,
+reported on ``/diagnostics`` (ERROR, ``fault``), that only ``plant/reset`` (std_srvs/Trigger)
+clears; time goes on meanwhile. A command with wrong names/sizes, NaN, or a stamp that is no
+tick is rejected with a diagnostic and the previous command is held.
+
+The brake is released only into a live loop (``_release_refusal``): by a command (after a
+timeout) or by ``plant/reset`` (after a fault) only when the newest command answers a
+measurement taken with the brake on (computed for the platform at rest where it is, not for the
+motion before the brake) and at most ``plant.release_lag`` (at least a tick) behind the newest
+measurement. Otherwise the brake stays on: a late command is held but does not release it, and
+``plant/reset`` is refused with the reason and what to do. A starved loop (a host too busy for
+the rate) thus brakes and stays braked until it answers in time again; it never gets a released
+brake and a force computed for another state, held open-loop until the next timeout.
 
 Who may command it (``hexapod_kinematics.ros.sources.SourceGate``): the plant answers only the
 controller it closed the loop with (the publisher of its commands, by DDS publisher GID; a
@@ -139,6 +149,7 @@ class PlantNode(Node):
         self.command = self.sim.applied_forces.copy()  # the held command
         self.command_tick = -1
         self.last_command_stamp = 0
+        self.brake_tick = 0  # the first tick measured with the brake on (the current brake)
         self.rejected = 0
         self.brake_engagements = 0
         self.fault = ''  # a latched fault (limit switch, singularity): brake held until reset
@@ -224,6 +235,12 @@ class PlantNode(Node):
     # --- the scheduler's TickIO ---------------------------------------------------------------
 
     def measure(self, k: int) -> None:
+        self._check_silence(k, k)  # measurement k is then taken braked
+        self._measured = self.sim.measure()
+
+    def _check_silence(self, k: int, braked_from: int) -> None:
+        """Brake if the newest command answers a measurement more than ``command_timeout``
+        before tick k; ``braked_from``: the first tick whose measurement is then braked."""
         silent = k * self.period_ns - self.last_command_stamp
         if (
             silent > self.outputs.command_timeout_ns
@@ -232,10 +249,30 @@ class PlantNode(Node):
         ):
             self.log('error', f'no command for {silent * 1e-9:.3f} s: brake engaged')
             self.sim.set_brake(True)
+            self.brake_tick = braked_from
             self.brake_engagements += 1
             t_ns = k * self.period_ns  # said at once (a dead controller is worth knowing now)
             self._send(self.diag_pub, cv.diagnostic_array(t_ns, [self._status(t_ns)]))
-        self._measured = self.sim.measure()
+
+    def _release_refusal(self, k: int) -> str:
+        """Why the command answering tick k may not release the brake ('' if it may): it must
+        answer a measurement taken braked, at most ``release_lag`` (and at least a tick) behind
+        the newest one (module docstring)."""
+        if k < 0:
+            return f'no command from {self.gate.expected} yet'
+        if k < self.brake_tick:
+            return (
+                f'the newest command answers tick {k}, measured before the brake engaged (tick '
+                f'{self.brake_tick}): it was computed for the platform in motion'
+            )
+        lag = (self.k_pub - k) * self.period_ns
+        allowed = max(self.outputs.release_lag_ns, self.period_ns)
+        if lag > allowed:
+            return (
+                f'the newest command answers a measurement {lag * 1e-9:.3f} s old (more than '
+                f'plant.release_lag {allowed * 1e-9:g} s): the loop is not keeping up'
+            )
+        return ''
 
     def send_clock(self, t_ns: int) -> None:
         self.clock_pub.publish(self.clock_bytes.encode(t_ns))
@@ -264,18 +301,26 @@ class PlantNode(Node):
         """Integrate [t_k, t_k+1] with the held command; the state of tick k+1 is then ready.
 
         A limit switch or a step that cannot be integrated (a singularity) is a latched fault:
-        the brake holds, time goes on, ``/diagnostics`` says why, ``plant/reset`` clears it."""
+        the brake holds, time goes on, ``/diagnostics`` says why, ``plant/reset`` clears it. A
+        tick the plant did not publish (it overslept) is checked for silence here."""
+        self._check_silence(k, k + 1)
+        was_braked = self.sim.brake_engaged  # a braked step trips no limit switch
         try:
             self.sim.step(self.command)
         except SingularConfigurationError as exc:
             self.sim.hold_step()
-            self._fault(f'simulation stopped at a singular configuration: {exc}')
+            self._fault(f'simulation stopped at a singular configuration: {exc}', k + 1)
         else:
-            if not self.fault and self.sim.brake_engaged and self.sim.end_stop_legs.any():
+            if (
+                not self.fault
+                and not was_braked
+                and self.sim.brake_engaged
+                and self.sim.end_stop_legs.any()
+            ):
                 legs = [LEG_NAMES[i] for i in np.nonzero(self.sim.end_stop_legs)[0]]
                 rho, _ = self.sim.leg_lengths_and_rates()
                 where = ', '.join(f'{n} {rho[LEG_NAMES.index(n)]:.6f} m' for n in legs)
-                self._fault(f'end stop: {where}: limit switch, brake engaged')
+                self._fault(f'end stop: {where}: limit switch, brake engaged', k + 1)
 
     def record(self) -> None:
         """Send what the taps queued to the log writer when due, and every ``RECORD_DRAIN_NS``
@@ -380,16 +425,35 @@ class PlantNode(Node):
             except Exception as exc:
                 self._recording_failed(exc)
 
-    def _fault(self, reason: str) -> None:
+    def _fault(self, reason: str, braked_from: int) -> None:
         self.fault = reason
+        self.brake_tick = braked_from
         self.brake_engagements += 1
         self.get_logger().error(f'{reason}; latched until plant/reset')
         t_ns = self.sim_time_ns
         self._send(self.diag_pub, cv.diagnostic_array(t_ns, [self._status(t_ns)]))
 
     def on_reset(self, _request, response):
+        """Clear a latched fault and release the brake, into a live loop only: refused, with
+        the reason and what to do, while the newest command may not release it
+        (``_release_refusal``)."""
         if not self.fault:
             response.success, response.message = True, 'no fault'
+            if self.sim.brake_engaged:
+                response.message += (
+                    f' (brake engaged: no command in time; a command of {self.gate.expected} '
+                    'answering a measurement taken braked releases it)'
+                )
+            return response
+        why = self._release_refusal(self.command_tick)
+        if why:
+            response.success = False
+            response.message = (
+                f'refused: "{self.fault}" stays latched, brake engaged: {why}; get '
+                f'{self.gate.expected} answering every tick again (controller/reset if it '
+                'holds), then plant/reset'
+            )
+            self.log('warning', f'plant/reset {response.message}')
             return response
         cleared = self.fault
         self.fault = ''
@@ -430,8 +494,12 @@ class PlantNode(Node):
             self.command_tick = k
             self.last_command_stamp = stamp
             if self.sim.brake_engaged and not self.fault:
-                self.log('info', 'commands resumed: brake released')
-                self.sim.set_brake(False)
+                why = self._release_refusal(k)
+                if why:
+                    self.log('warning', f'command for tick {k} held, brake kept engaged: {why}')
+                else:
+                    self.log('info', 'commands resumed: brake released')
+                    self.sim.set_brake(False)
         self.scheduler.answer(k, t_rcv)
 
     def _reject(self, reason: str) -> None:

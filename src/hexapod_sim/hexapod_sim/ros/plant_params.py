@@ -225,6 +225,10 @@ class PlantOutputs:
     """What the plant publishes besides the loop, and its safety timeout (ns)."""
 
     command_timeout_ns: int
+    release_lag_ns: int
+    """The brake is released (by a command after ``command_timeout``, or by ``plant/reset``
+    after a fault) only on a command that answers a measurement taken with the brake on and at
+    most this far behind the newest one: the controller saw the platform where it is now."""
     diagnostics_period_ns: int
     markers_period_ns: int
     trace_path: str
@@ -239,6 +243,15 @@ def declare_outputs(node: Node) -> PlantOutputs:
             0.05,
             'no command for this long (sim) engages the brake, s',
             1e-4,
+            60.0,
+        ),
+        release_lag_ns=_ns(
+            node,
+            'plant.release_lag',
+            0.01,
+            'the brake is released only on a command answering a measurement taken braked and '
+            'at most this far behind the newest, s (sim)',
+            0.0,
             60.0,
         ),
         diagnostics_period_ns=_ns(
