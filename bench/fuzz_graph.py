@@ -19,7 +19,10 @@ Inputs (what the graph's nodes subscribe or serve):
   ``set_parameters``;
 - streams, answered by nothing (a rogue publisher on the loop's topics): ``/clock``,
   ``legs/joint_states``, ``legs/effort_command``, ``platform/pose_estimate``,
-  ``platform/twist_estimate``, ``platform/reference``, ``platform/reference_safe``.
+  ``platform/twist_estimate``, ``platform/reference``, ``platform/reference_safe``, and the
+  statuses the loop acts on: ``observer/status`` (an 'uncertified' one holds the controller and
+  stops the guard) and ``controller/status`` (a hold halts the trajectory, a resume request
+  re-bases its reference at the pose it names).
 
 Messages: typed messages with random fields drawn around valid values and from boundary sets
 (0, ±1e300, NaN, ±Inf, the smallest subnormal; stamps 0, now, a tick ahead, 100 s ahead, the
@@ -62,6 +65,8 @@ STREAMS = (
     'platform/twist_estimate',
     'platform/reference',
     'platform/reference_safe',
+    'observer/status',
+    'controller/status',
 )
 COMMANDS = ('platform/target_pose', 'platform/trajectory', 'guard/validate')
 SERVICES = ('trajectory/halt', 'guard/reset', 'controller/reset', 'plant/reset', 'observer/reset')
@@ -254,6 +259,34 @@ def _clock(draw: Draw):
     return m
 
 
+def _status(draw: Draw, node: str):
+    """A DiagnosticStatus as dk_observer or the controller would send it, fields fuzzed: the
+    ones the loop acts on (reason 'uncertified' at the current tick, mode 'hold', a resume
+    request with a measured pose) most of the time."""
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+
+    m = DiagnosticStatus()
+    m.level = bytes([int(draw.pick((0, 1, 2, 2, 2, 3, 255)))])
+    m.name = node if draw.chance(0.8) else str(draw.pick(('', 'x' * 5000, 'é\u2603')))
+    m.message = str(draw.pick(('converged', 'hold: fuzz', '', 'x' * 10_000)))
+    values = {'stamp_ns': str(draw.stamp_ns()) if draw.chance(0.9) else 'abc'}
+    if node == 'dk_observer':
+        values['reason'] = str(draw.pick(('uncertified', 'uncertified', 'converged', '')))
+        values['estimate'] = str(draw.pick(('withheld', 'published', '')))
+    else:
+        p = draw.vector(HOME, 0.01, 3)
+        values.update(
+            mode=str(draw.pick(('hold', 'hold', 'computed_torque', 'pd', ''))),
+            hold_reason=str(draw.pick(('fuzz', '', 'x' * 1000))),
+            resuming=str(draw.pick(('True', 'False', 'true', ''))),
+            resume_id=str(draw.pick((int(draw.rng.integers(0, 2**31)), -1, 'abc', ''))),
+            measured_position=json.dumps(p) if draw.chance(0.9) else '[1, 2',
+            measured_orientation=json.dumps(draw.quaternion()),
+        )
+    m.values = [KeyValue(key=k, value=v) for k, v in values.items() if draw.chance(0.95)]
+    return m
+
+
 MAKERS = {
     'platform/target_pose': _pose,
     'guard/validate': _pose,
@@ -265,10 +298,13 @@ MAKERS = {
     'legs/joint_states': lambda d: _joint_state(d, effort=False),
     'legs/effort_command': lambda d: _joint_state(d, effort=True),
     '/clock': _clock,
+    'observer/status': lambda d: _status(d, 'dk_observer'),
+    'controller/status': lambda d: _status(d, 'controller'),
 }
 
 
 def _types():
+    from diagnostic_msgs.msg import DiagnosticStatus
     from geometry_msgs.msg import PoseStamped, TwistStamped
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
@@ -285,6 +321,8 @@ def _types():
         'legs/joint_states': JointState,
         'legs/effort_command': JointState,
         '/clock': Clock,
+        'observer/status': DiagnosticStatus,
+        'controller/status': DiagnosticStatus,
     }
 
 
@@ -388,7 +426,7 @@ class Observer:
         types = _types()
         self.pubs = {}
         for topic, t in types.items():
-            qos = COMMAND_QOS if topic in COMMANDS else LOOP_PUB_QOS
+            qos = COMMAND_QOS if topic in COMMANDS or topic.endswith('/status') else LOOP_PUB_QOS
             self.pubs[topic] = n.create_publisher(t, topic, qos)
         self.services = {s: n.create_client(Trigger, s) for s in SERVICES}
         from hexapod_kinematics.geometry import load_preset
@@ -463,18 +501,27 @@ class Observer:
         self.node.destroy_node()
 
 
-def _final_command(obs: Observer, target: np.ndarray, attempts: int = 4) -> tuple[bool, float]:
+def _final_command(
+    obs: Observer, target: np.ndarray, attempts: int = 4, answers: list | None = None
+) -> tuple[bool, float]:
     """Reset every latch, send a valid target pose, wait until the true pose is there (0.1 mm);
-    again (a watchdog may hold on its own on a busy machine) up to ``attempts`` times."""
+    again (a watchdog may hold on its own on a busy machine) up to ``attempts`` times. The
+    resets' answers go to ``answers`` (service, success, message)."""
     from geometry_msgs.msg import PoseStamped
+
+    answers = [] if answers is None else answers
+
+    def reset(name):
+        r = obs.call(name)
+        answers.append((name, None, 'no answer') if r is None else (name, r.success, r.message))
 
     obs.spin(lambda: False, 1.0)
     for _ in range(attempts):
         for s in ('observer/reset', 'plant/reset'):
-            obs.call(s)
+            reset(s)
         obs.spin(lambda: False, 0.3)  # a certified estimate again, then the guard and controller
         for s in ('guard/reset', 'controller/reset'):
-            obs.call(s)
+            reset(s)
         obs.spin(lambda: False, 1.0)  # the reference restarts at the measured pose, resumed
         pose = PoseStamped()
         pose.header.frame_id = 'hexapod_base'
@@ -643,8 +690,9 @@ def run(
         target = HOME + np.array([0.003, -0.002, 0.002])
         tracked = False
         error = float('nan')
+        final_resets = []
         if alive:
-            tracked, error = _final_command(obs, target)
+            tracked, error = _final_command(obs, target, answers=final_resets)
         out = graph.output()
         exits = [
             line
@@ -665,6 +713,7 @@ def run(
             out_of_stroke_samples=obs.out_of_stroke,
             final_command_tracked=tracked,
             final_error_m=error,
+            final_resets=[(n, ok, m[:300]) for n, ok, m in final_resets[-8:]],
             tracebacks=out.count('Traceback'),
             last_status={
                 'trajectory': obs.statuses[-1].message if obs.statuses else '',
@@ -696,6 +745,8 @@ def table(report: dict) -> str:
     if report.get('exit_lines'):
         rows.append('exits: ' + ' / '.join(report['exit_lines']))
     rows.append(f'last statuses: {report.get("last_status")}')
+    if report.get('final_resets') and not report['final_command_tracked']:
+        rows.append('final resets: ' + ' / '.join(map(str, report['final_resets'])))
     if report.get('faults'):
         rows.append('plant faults: ' + ' / '.join(report['faults']))
     return '\n'.join(rows)

@@ -376,6 +376,66 @@ def test_row4_a_second_publisher_on_the_command_topic_is_refused_and_named(graph
     np.testing.assert_allclose(_final_position(by_topic), target, atol=20e-6)
 
 
+def test_rogue_statuses_the_loop_acts_on_are_refused(graph, rclpy_context):
+    """A rogue publisher on observer/status (ERROR, reason 'uncertified', the current tick: it
+    held the controller and stopped the guard) and on controller/status (mode 'hold', a resume
+    request with a measured pose 20 mm away: it halted the trajectory and re-based its
+    reference there) while the platform moves: refused by the controller, the guard and the
+    trajectory node (taken from dk_observer and the controller only); no hold, no guard stop,
+    the move tracked."""
+    log = graph.start(duration=LONG, layout='composed')
+    c = Client(rclpy_context)
+    rogue_obs = c.node.create_publisher(DiagnosticStatus, 'observer/status', COMMAND_QOS)
+    rogue_ctl = c.node.create_publisher(DiagnosticStatus, 'controller/status', COMMAND_QOS)
+    far = (HOME + np.array([0.02, 0.0, 0.0])).tolist()
+    sent = []
+
+    def rogue(msg):
+        stamp = cv.stamp_to_ns(msg.header.stamp)
+        if len(sent) < 300 and stamp % 10_000_000 == 0:  # every 10 ms of sim time
+            rogue_obs.publish(cv.diagnostic_status(
+                'dk_observer', 'ERROR', 'rogue: estimate not certified',
+                {'stamp_ns': stamp, 'reason': 'uncertified', 'estimate': 'withheld'},
+            ))  # fmt: skip
+            rogue_ctl.publish(cv.diagnostic_status(
+                'controller', 'ERROR', 'hold: rogue',
+                {'stamp_ns': stamp, 'mode': 'hold', 'hold_reason': 'rogue', 'resuming': True,
+                 'resume_id': 1000 + len(sent), 'measured_position': far,
+                 'measured_orientation': [0.0, 0.0, 0.0, 1.0]},
+            ))  # fmt: skip
+            sent.append(stamp)
+
+    try:
+        c.wait_up()
+        c.on_joints = rogue
+        target = HOME + np.array([0.004, -0.003, 0.002])
+        c.move_and_wait(target)
+        assert c.spin(lambda: len(sent) >= 300, 120), len(sent)
+        c.on_joints = None
+        target = HOME + np.array([-0.002, 0.003, -0.001])
+        c.move_and_wait(target)  # commands are not refused as "held"
+
+        def named():
+            own = [s for s in c.controller if 'rogue' not in s.message]
+            return own and '/hexapod/client' in cv.status_values(own[-1]).get(
+                'foreign_publishers', ''
+            )
+
+        assert c.spin(named, 30), [s.message for s in c.controller[-3:]]
+        assert graph.current.poll() is None
+        _stop(graph)
+    finally:
+        c.close()
+    # (a loaded host may hold the loop by itself: what matters is that no rogue status did)
+    assert not [m for m in c.messages('held') if 'rogue' in m], c.messages('held')[:3]
+    by_topic = _check_log(log)
+    own = [s for s in by_topic['/hexapod/controller/status'] if 'commands' in cv.status_values(s)]
+    assert own and not [s.message for s in own if 'rogue' in s.message]
+    guard = [s for d in by_topic['/hexapod/guard/state'] for s in d.status if s.name == 'guard']
+    assert guard and not [s.message for s in guard if 'rogue' in s.message]
+    np.testing.assert_allclose(_final_position(by_topic), target, atol=20e-6)
+
+
 # --- row 5 -----------------------------------------------------------------------------------
 
 

@@ -25,6 +25,10 @@ returns. Its parts:
   stall holds open-loop: found by the fuzzer on a loaded host, 33 mm into the lower stops in
   45 ms). Held, the answer is the leg hold at the braked lengths, which releases the brake
   without moving; ``controller/reset`` resumes from the measured pose.
+- A following error beyond ``max_following_error`` (m, rad; ``computed_torque`` mode, whose
+  errors are micrometres when it works) holds at once, as a drive's following-error limit
+  does: a loop that does not keep up (answers held for several ticks on an overloaded host)
+  oscillates with a growing amplitude up to the force limit long before it reaches the stops.
 - An estimate the observer withholds because its certificate refused it (``estimate_refused``:
   another assembly mode cannot be excluded) is a reason to hold at once, on the tick it names:
   the hold answers that tick with the legs held at that tick's measured lengths, whichever of the
@@ -232,6 +236,7 @@ class ServoLoop:
         join_tolerance: tuple[float, float] = (1e-3, 1e-2),
         resume_timeout_ns: int = 1_000_000_000,
         brake_timeout_ns: int = 0,
+        max_following_error: tuple[float, float] | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
@@ -251,6 +256,8 @@ class ServoLoop:
         self.newest_measurement_ns = -1
         self.resume_timeout_ns = int(resume_timeout_ns)
         self.brake_timeout_ns = int(brake_timeout_ns)
+        self.max_following_error = max_following_error
+        """(m, rad) beyond which ``computed_torque`` holds (module docstring); None: off."""
         """A gap between answers longer than this (the plant's command timeout) holds; 0: off."""
         self.resuming = ''  # the mode to resume once the reference is at the measured pose
         self.resume_pose: tuple | None = None  # (p, R) the reference is asked to restart at
@@ -474,10 +481,31 @@ class ServoLoop:
                 return self._answered(stamp, self.law.hold(m[1], m[2]), hold=True)
         if self.mode == 'computed_torque':
             tau = self.law.computed_torque(p, R, twist, p_d, R_d, twist_d, accel_d)
+            reason = self._following_error()
+            if reason and self.measured is not None:
+                self.started = True
+                self.enter_hold(reason)
+                m = self.measured
+                return self._answered(stamp, self.law.hold(m[1], m[2]), hold=True)
         else:
             tau = self.law.pd(p, R, twist, p_d, R_d, twist_d)
         self.started = True
         return self._answered(stamp, tau, hold=False)
+
+    def _following_error(self) -> str:
+        """Why the error of the law's last answer holds ('' if it does not)."""
+        limit = self.max_following_error
+        if limit is None:
+            return ''
+        e = self.law.error
+        dp, dr = math.hypot(e[0], e[1], e[2]), math.hypot(e[3], e[4], e[5])
+        if dp <= limit[0] and dr <= limit[1]:
+            return ''
+        return (
+            f'following error {dp * 1e3:.3f} mm / {dr * 1e3:.3f} mrad beyond '
+            f'{limit[0] * 1e3:g} mm / {limit[1] * 1e3:g} mrad (the loop is not keeping up, or '
+            'the platform was pushed)'
+        )
 
     def _join_distance(self, p, R, p_d, R_d) -> str:
         """Why joining a running loop holds ('' if the platform is at the reference)."""

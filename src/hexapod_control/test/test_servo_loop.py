@@ -157,6 +157,27 @@ def test_a_gap_the_plant_brakes_on_holds_and_answers_with_the_legs_held():
     assert off.mode == 'computed_torque'
 
 
+def test_a_following_error_beyond_the_limit_holds_computed_torque():
+    """A loop that does not keep up oscillates with a growing error: past the following-error
+    limit the answer is the leg hold instead, latched until reset."""
+    law = FakeLaw()
+    law.error = np.zeros(6)
+    loop = ServoLoop(FakeLaw(), P, False, 10 * P, 50 * P, max_following_error=(2e-3, 2e-2))
+    loop.law = law
+    lengths = np.full(6, 0.5)
+    for k in range(3):
+        loop.reference(k * P, _ref(k))
+        loop.measurement(k * P, lengths, np.zeros(6))
+        law.error[:] = [1e-3 * k, 0, 0, 0, 0, 0]  # 0, 1, 2 mm: within the limit
+        assert not _estimate(loop, k).hold and loop.mode == 'computed_torque'
+    loop.reference(3 * P, _ref(3))
+    loop.measurement(3 * P, lengths, np.zeros(6))
+    law.error[:] = [0, 0, 0, 0, 0.03, 0]  # 30 mrad
+    out = _estimate(loop, 3)
+    assert out.hold and out.stamp == 3 * P and loop.mode == 'hold'
+    assert 'following error 0.000 mm / 30.000 mrad beyond 2 mm / 20 mrad' in loop.hold_reason
+
+
 def test_a_busy_graph_is_not_a_dead_observer():
     """Sim time ran on 30 ms while the whole graph (one thread) was busy: the controller saw
     one measurement in that time, as the observer did; no hold. A silent observer: hold."""

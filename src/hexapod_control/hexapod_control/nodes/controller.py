@@ -51,7 +51,7 @@ from hexapod_kinematics.ros.params import (
     declare_timing_mode,
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
-from hexapod_kinematics.ros.sources import SourceGate, fqn
+from hexapod_kinematics.ros.sources import GatedInput, SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.rotations import matrix_to_quaternion
 from hexapod_kinematics.stamps import AHEAD, OLD, REBASED, StampStream
@@ -184,6 +184,13 @@ class ControllerNode(Node):
             self, 'controller.resume_timeout', 1.0,
             'controller/reset: most sim time to wait for the reference at the measured pose, s',
             0.0, 60.0))  # fmt: skip
+        following = (
+            declare(self, 'controller.max_following_error', 0.002,
+                    'computed_torque: a position error beyond this holds until controller/reset '
+                    '(a following-error limit), m', 0.0, 1.0),
+            declare(self, 'controller.max_following_angle', 0.02,
+                    'the same for the orientation error, rad', 0.0, 3.2),
+        )  # fmt: skip
         brake_timeout_ns = int(1e9 * declare(
             self, 'controller.brake_timeout', 0.05,
             "the plant's plant.command_timeout: a measurement this long (sim) after the tick "
@@ -220,6 +227,7 @@ class ControllerNode(Node):
             join_tolerance=join_tolerance,
             resume_timeout_ns=resume_timeout_ns,
             brake_timeout_ns=brake_timeout_ns,
+            max_following_error=following if all(following) else None,
         )
         self.answers = TickAnswers(depth=1)
         self.counts = {
@@ -261,9 +269,12 @@ class ControllerNode(Node):
         self._reference_gate = self.input_gates['platform/reference_safe']
         self._pose_gate = self.input_gates['platform/pose_estimate']
         self._twist_gate = self.input_gates['platform/twist_estimate']
-        self.create_subscription(
-            DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS
-        )
+        # observer/status holds the loop (a withheld estimate): from dk_observer only (a rogue
+        # 'uncertified' status held the legs and halted the trajectory)
+        self.observer_status = GatedInput(
+            self, DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS,
+            expected=fqn(ns, 'dk_observer'), log=self.log, shadow_node=shadow,
+        )  # fmt: skip
         self.create_service(Trigger, 'controller/reset', self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
 
@@ -421,9 +432,8 @@ class ControllerNode(Node):
             if pose[0] is not None:
                 values['measured_position'] = [float(x) for x in pose[0]]
                 values['measured_orientation'] = [float(x) for x in matrix_to_quaternion(pose[1])]
-        foreign = [
-            g.foreign_summary() for g in (self.gate, *self.input_gates.values()) if g.foreign
-        ]
+        gates = (self.gate, *self.input_gates.values(), self.observer_status.gate)
+        foreign = [g.foreign_summary() for g in gates if g.foreign]
         if foreign:
             values['foreign_publishers'] = '; '.join(foreign)
         cv.diagnostic_status('controller', level, message, values, out=self.status)

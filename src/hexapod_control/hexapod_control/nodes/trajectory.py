@@ -84,7 +84,7 @@ from hexapod_kinematics.ros.qos import (
     LOOP_PUB_QOS,
     loop_subscription_qos,
 )
-from hexapod_kinematics.ros.sources import SourceGate, fqn
+from hexapod_kinematics.ros.sources import GatedInput, SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.stamps import command_start
 from hexapod_kinematics.tick_answers import TickAnswers
@@ -240,9 +240,14 @@ class TrajectoryNode(Node):
         # Until the first clock: a node started on a running loop (respawned) begins at the
         # measured pose, not at home (``_join``).
         self.estimate = None
-        self.estimate_sub = self.create_subscription(
-            PoseStamped, 'platform/pose_estimate', self.on_estimate, self.loop_qos, raw=True
-        )
+        # From dk_observer only (a rogue estimate would place the reference of a respawned
+        # node); dropped once the reference has started (``_join``).
+        self.estimate_input = GatedInput(
+            self, PoseStamped, 'platform/pose_estimate', self.on_estimate, self.loop_qos,
+            expected=fqn(ns, 'dk_observer'), log=self.log,
+            shadow_node=self.clock_gate.shadow_node, decode=False,
+        )  # fmt: skip
+        self.estimate_sub = self.estimate_input.subscription
         # Commands as bytes: whatever arrives gets a status (malformed bytes included), and a
         # trajectory's size is known before anything reads its points.
         self.create_subscription(
@@ -255,9 +260,13 @@ class TrajectoryNode(Node):
             COMMAND_QUEUE_QOS,
             raw=True,
         )
-        self.create_subscription(
-            DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS
-        )
+        # From the controller only: its status halts the motion (hold) and re-bases the
+        # reference at the pose it names (resuming); a rogue one did either at will.
+        self.controller_status = GatedInput(
+            self, DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS,
+            expected=fqn(ns, 'controller'), log=self.log,
+            shadow_node=self.clock_gate.shadow_node,
+        )  # fmt: skip
         self.create_service(Trigger, 'trajectory/halt', self.on_halt)
 
     def _warm_up(self, p0, R0) -> None:
@@ -298,6 +307,7 @@ class TrajectoryNode(Node):
                 + (f'; {skipped} past program steps skipped' if skipped else '')
             )
         self.destroy_subscription(self.estimate_sub)
+        self.estimate_input.close()
         self.estimate_sub = None
         self.next_tick = now_tick
         return True

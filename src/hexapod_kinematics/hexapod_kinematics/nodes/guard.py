@@ -49,7 +49,7 @@ from hexapod_kinematics.ros.qos import (
     LOOP_PUB_QOS,
     loop_subscription_qos,
 )
-from hexapod_kinematics.ros.sources import SourceGate, fqn
+from hexapod_kinematics.ros.sources import GatedInput, SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.tick_answers import TickAnswers
 
@@ -133,12 +133,19 @@ class GuardNode(Node):
             PoseStamped, 'guard/validate', self.on_validate, COMMAND_QOS, raw=True
         )
         self.controller_hold = ''  # the controller's hold, as its status says
-        self.create_subscription(
-            DiagnosticStatus, 'controller/status', self.on_controller_status, COMMAND_QOS
-        )
-        self.create_subscription(
-            DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS
-        )
+        # The statuses from their nodes only: a rogue 'uncertified' observer/status stopped
+        # the guard (a braking reference); controller/status only names a hold in guard/state.
+        shadow = self.reference_gate.shadow_node
+        self.status_inputs = [
+            GatedInput(
+                self, DiagnosticStatus, topic, callback, COMMAND_QOS,
+                expected=fqn(ns, source), log=self.log, shadow_node=shadow,
+            )
+            for topic, callback, source in (
+                ('controller/status', self.on_controller_status, 'controller'),
+                ('observer/status', self.on_observer_status, 'dk_observer'),
+            )
+        ]  # fmt: skip
         self.create_service(Trigger, 'guard/reset', self.on_reset)
 
     def on_pose(self, data: bytes) -> None:
@@ -298,6 +305,8 @@ class GuardNode(Node):
         """End the validation process (run_graph calls this before destroying the node)."""
         self.queries.close()
         self.pose_gate.close()
+        for status in self.status_inputs:
+            status.close()
         self.reference_gate.close()
 
     def on_reset(self, _request, response):

@@ -1,6 +1,7 @@
 """``ik`` node: platform reference → leg lengths, rates and accelerations.
 
-Subscribes ``platform/reference_safe`` (one-point MultiDOFJointTrajectory), publishes
+Subscribes ``platform/reference_safe`` (one-point MultiDOFJointTrajectory; from the guard only,
+``ros.sources.SourceGate``: another publisher's are refused and counted), publishes
 ``legs/reference`` (one-point JointTrajectory, same stamp) and ``ik/status``. A reference whose
 legs leave their stroke, or that is malformed, is reported on ``ik/status`` and not passed on.
 
@@ -26,6 +27,7 @@ from hexapod_kinematics.ros.executor import run_node
 from hexapod_kinematics.ros.log import ThrottledLog
 from hexapod_kinematics.ros.params import declare, declare_robot, declare_timing_mode
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
+from hexapod_kinematics.ros.sources import SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
 
 
@@ -65,15 +67,23 @@ class InverseKinematicsNode(Node):
         self.last_reason = ''
         self.pub = LoopPublisher(self, JointTrajectory, 'legs/reference', LOOP_PUB_QOS)
         self.status_pub = self.create_publisher(DiagnosticStatus, 'ik/status', COMMAND_QOS)
-        self.create_subscription(
+        sub = self.create_subscription(
             MultiDOFJointTrajectory,
             'platform/reference_safe',
             self.on_reference,
             self.loop_qos,
             raw=True,
         )
+        # From the guard only: legs/reference is what the legs should read, in the log and for
+        # any joint-space consumer; a rogue reference_safe wrote anything there (and ik/status).
+        self.gate = SourceGate(
+            self, sub, MultiDOFJointTrajectory, expected=fqn(self.get_namespace(), 'guard')
+        )
 
     def on_reference(self, data: bytes) -> None:
+        if not self.gate.admit(data):
+            self.log('warning', f'reference refused: {self.gate.reason}')
+            return
         if self.sensor_model is not None:  # a calibrated preset: readings from the lengths
             self._on_reference_generic(data)
             return
@@ -134,6 +144,8 @@ class InverseKinematicsNode(Node):
                 'published': self.published,
                 'rejected': self.rejected,
                 'last_rejection': self.last_reason,
+                'foreign_refused': self.gate.refused,
+                'foreign_publishers': self.gate.foreign_summary(),
             },
             out=self.status,
         )

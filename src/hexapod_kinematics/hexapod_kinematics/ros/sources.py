@@ -430,5 +430,59 @@ class SourceGate:
             pass
 
 
+class GatedInput:
+    """A subscription whose samples are taken from one publisher (a ``SourceGate``), for the
+    inputs outside the loop's hot path that still change what a node does: a status that holds
+    the loop, asks for a re-based reference or withholds an estimate, an estimate that places a
+    reference. ``callback`` gets the decoded message (``decode``, the default) or the bytes; a
+    refused sample is counted in ``gate.refused`` and logged (throttled) with ``log``; bytes that
+    do not decode are logged and dropped."""
+
+    def __init__(
+        self,
+        node: Node,
+        msg_type,
+        topic: str,
+        callback,
+        qos,
+        *,
+        expected: str,
+        log,
+        shadow_node: Node | None = None,
+        decode: bool = True,
+    ):
+        self.msg_type = msg_type
+        self.callback = callback
+        self.log = log
+        self.decode = decode
+        self.closed = False
+        self.subscription = node.create_subscription(msg_type, topic, self._on_data, qos, raw=True)
+        self.gate = SourceGate(
+            node, self.subscription, msg_type, expected=expected, shadow_node=shadow_node
+        )
+
+    def _on_data(self, data: bytes) -> None:
+        if self.closed:  # a sample the executor had queued before the gate was closed
+            return
+        if not self.gate.admit(data):
+            self.log('warning', f'{self.gate.topic} refused: {self.gate.reason}')
+            return
+        if not self.decode:
+            self.callback(data)
+            return
+        from rclpy.serialization import deserialize_message
+
+        try:
+            msg = deserialize_message(data, self.msg_type)
+        except Exception as exc:  # malformed bytes from the admitted publisher: nothing to use
+            self.log('warning', f'{self.gate.topic}: malformed message ignored: {exc}')
+            return
+        self.callback(msg)
+
+    def close(self) -> None:
+        self.closed = True
+        self.gate.close()
+
+
 def _never_called(_data) -> None:  # pragma: no cover - the shadow node is never spun
     pass
