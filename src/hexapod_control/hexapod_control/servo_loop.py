@@ -449,10 +449,15 @@ class ServoLoop:
         self.law.reset_integral()
         self.events.append(f'resumed {self.mode} from the measured pose')
 
-    def set_mode(self, mode: str) -> None:
-        """A new control law at run time (the ``controller.mode`` parameter)."""
+    def set_mode(self, mode: str) -> tuple[bool, str]:
+        """A new control law at run time (the ``controller.mode`` parameter); (accepted, why).
+        Leaving a hold this way is a ``reset``: the reference restarts at the measured pose
+        first (found by the fuzzer: switching a held controller to computed_torque stepped
+        towards a reference 6 mm / 134 mrad away), and it is refused while ``reset`` would be."""
         if mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}')
+        if self.mode == 'hold' and mode != 'hold':
+            return self.reset(mode)
         if mode == 'hold':
             if self.measured is not None:
                 self.law.engage_hold(self.measured[1])
@@ -461,6 +466,7 @@ class ServoLoop:
             self.hold_reason = ''
         self.resuming = ''
         self.mode = mode
+        return True, mode
 
     # --- answers --------------------------------------------------------------------------
 

@@ -250,6 +250,12 @@ def test_modes_change_at_run_time():
     assert out.hold
     with pytest.raises(ValueError, match='mode'):
         loop.set_mode('torque')
+    # leaving the hold by the parameter is a reset: the reference restarts at the measured pose
+    loop.reference(2 * P, (np.array([0.01, 0, 0]), EYE, np.zeros(6), np.zeros(6)))
+    _estimate(loop, 2)  # the estimate 10 mm from the reference
+    ok, why = loop.set_mode('computed_torque')
+    assert ok and 'once the reference restarts at the measured pose' in why
+    assert loop.mode == 'hold' and loop.resuming == 'computed_torque'
 
 
 def test_the_join_keeps_its_buffers_bounded_and_drops_what_is_answered():

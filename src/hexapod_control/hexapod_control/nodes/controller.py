@@ -456,8 +456,13 @@ class ControllerNode(Node):
                 continue
             if p.value not in MODES:
                 return SetParametersResult(successful=False, reason=f'mode must be one of {MODES}')
-            self.loop.set_mode(p.value)
-            self.get_logger().info(f'controller.mode: {p.value}')
+            ok, why = self.loop.set_mode(p.value)
+            self.loop.events.clear()
+            if not ok:
+                return SetParametersResult(
+                    successful=False, reason=f'controller.mode: cannot leave the hold: {why}'
+                )
+            self.get_logger().info(f'controller.mode: {p.value} ({why})')
             self._publish_status(max(self.loop.newest_measurement_ns, 0))
         return SetParametersResult(successful=True)
 
