@@ -19,6 +19,18 @@ returns. Its parts:
   newest measurement can reach the controller before the estimate computed from it.
 - ``MeasurementSilence`` (realtime): no measurement at all for ``measurement_timeout`` while
   the controller runs (a cut link, a dead plant) holds too; ``Watchdog`` alone never judges then.
+- A gap of more than ``brake_timeout_ns`` (the plant's ``plant.command_timeout``) between the
+  tick answered last and a new measurement is a reason to hold at once: the host stalled or the
+  loop was starved that long, so the plant has braked (it brakes when the newest command answers
+  a measurement that old). The reference went on meanwhile without the platform; answering with
+  the control law would step towards it (saturated forces on a 1 kg platform, which a further
+  stall holds open-loop: found by the fuzzer on a loaded host, 33 mm into the lower stops in
+  45 ms). Held, the answer is the leg hold at the braked lengths, which releases the brake
+  without moving; ``controller/reset`` resumes from the measured pose.
+- A following error beyond ``max_following_error`` (m, rad; ``computed_torque`` mode, whose
+  errors are micrometres when it works) holds at once, as a drive's following-error limit
+  does: a loop that does not keep up (answers held for several ticks on an overloaded host)
+  oscillates with a growing amplitude up to the force limit long before it reaches the stops.
 - An estimate the observer withholds because its certificate refused it (``estimate_refused``:
   another assembly mode cannot be excluded) is a reason to hold at once, on the tick it names:
   the hold answers that tick with the legs held at that tick's measured lengths, whichever of the
@@ -274,6 +286,8 @@ class ServoLoop:
         min_measurements: int = 5,
         join_tolerance: tuple[float, float] = (1e-3, 1e-2),
         resume_timeout_ns: int = 1_000_000_000,
+        brake_timeout_ns: int = 0,
+        max_following_error: tuple[float, float] | None = None,
     ):
         if mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}, got {mode!r}')
@@ -292,6 +306,10 @@ class ServoLoop:
         self.measured: tuple | None = None  # (stamp, lengths, rates), the newest
         self.newest_measurement_ns = -1
         self.resume_timeout_ns = int(resume_timeout_ns)
+        self.brake_timeout_ns = int(brake_timeout_ns)
+        self.max_following_error = max_following_error
+        """(m, rad) beyond which ``computed_torque`` holds (module docstring); None: off."""
+        """A gap between answers longer than this (the plant's command timeout) holds; 0: off."""
         self.resuming = ''  # the mode to resume once the reference is at the measured pose
         self.resume_pose: tuple | None = None  # (p, R) the reference is asked to restart at
         self._resume_deadline = 0
@@ -359,6 +377,10 @@ class ServoLoop:
         if self.mode == 'hold' and self.resuming and self._resume_due(stamp):
             return self._try_answer()
         if self.mode != 'hold':
+            reason = self._starved(stamp)
+            if reason:
+                self.enter_hold(reason)
+        if self.mode != 'hold':
             j = self.join
             reason = self.watchdog.stale(
                 previous,
@@ -373,6 +395,18 @@ class ServoLoop:
             self._schedule(stamp)
             return self._answered(stamp, self.law.hold(lengths, rates), hold=True)
         return self._try_answer() if early else None
+
+    def _starved(self, stamp: int) -> str:
+        """Why the measurement ``stamp`` shows the plant braked for want of answers ('' if it
+        does not): more than ``brake_timeout_ns`` after the tick answered last."""
+        gap = stamp - self.last_answered_ns
+        if not self.brake_timeout_ns or self.last_answered_ns < 0 or gap <= self.brake_timeout_ns:
+            return ''
+        return (
+            f'no answer for {gap * 1e-9:.3f} s (the host stalled or the loop was starved): the '
+            f'plant brakes after {self.brake_timeout_ns * 1e-9:g} s without commands and the '
+            'reference went on without the platform'
+        )
 
     def restart(self) -> None:
         """The measurement stream restarted (e.g. earlier stamps: a new plant run): forget the
@@ -480,10 +514,15 @@ class ServoLoop:
         self.law.reset_integral()
         self.events.append(f'resumed {self.mode} from the measured pose')
 
-    def set_mode(self, mode: str) -> None:
-        """A new control law at run time (the ``controller.mode`` parameter)."""
+    def set_mode(self, mode: str) -> tuple[bool, str]:
+        """A new control law at run time (the ``controller.mode`` parameter); (accepted, why).
+        Leaving a hold this way is a ``reset``: the reference restarts at the measured pose
+        first (found by the fuzzer: switching a held controller to computed_torque stepped
+        towards a reference 6 mm / 134 mrad away), and it is refused while ``reset`` would be."""
         if mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}')
+        if self.mode == 'hold' and mode != 'hold':
+            return self.reset(mode)
         if mode == 'hold':
             if self.measured is not None:
                 self.law.engage_hold(self.measured[1])
@@ -492,6 +531,7 @@ class ServoLoop:
             self.hold_reason = ''
         self.resuming = ''
         self.mode = mode
+        return True, mode
 
     # --- answers --------------------------------------------------------------------------
 
@@ -513,6 +553,12 @@ class ServoLoop:
                 return self._answered(stamp, self.law.hold(m[1], m[2]), hold=True)
         if self.mode == 'computed_torque':
             tau = self.law.computed_torque(p, R, twist, p_d, R_d, twist_d, accel_d)
+            reason = self._following_error()
+            if reason and self.measured is not None:
+                self.started = True
+                self.enter_hold(reason)
+                m = self.measured
+                return self._answered(stamp, self.law.hold(m[1], m[2]), hold=True)
         else:
             tau = self.law.pd(p, R, twist, p_d, R_d, twist_d)
         self.started = True
@@ -530,6 +576,21 @@ class ServoLoop:
         e = d if d >= e else e + INTERVAL_RELEASE * (d - e)
         self.interval_ns = float(period) if e < 1.001 * period else e
         self.law.schedule(self.interval_ns * 1e-9)
+
+    def _following_error(self) -> str:
+        """Why the error of the law's last answer holds ('' if it does not)."""
+        limit = self.max_following_error
+        if limit is None:
+            return ''
+        e = self.law.error
+        dp, dr = math.hypot(e[0], e[1], e[2]), math.hypot(e[3], e[4], e[5])
+        if dp <= limit[0] and dr <= limit[1]:
+            return ''
+        return (
+            f'following error {dp * 1e3:.3f} mm / {dr * 1e3:.3f} mrad beyond '
+            f'{limit[0] * 1e3:g} mm / {limit[1] * 1e3:g} mrad (the loop is not keeping up, or '
+            'the platform was pushed)'
+        )
 
     def _join_distance(self, p, R, p_d, R_d) -> str:
         """Why joining a running loop holds ('' if the platform is at the reference)."""

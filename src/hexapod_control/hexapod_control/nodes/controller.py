@@ -14,6 +14,8 @@ Inputs: measurements only from the plant (``ros.sources.SourceGate``) and in sta
 ones, or ones more than ``controller.max_stamp_gap`` ahead, change nothing;
 ``hexapod_kinematics.stamps``); an estimate is answered only once its measurement has been seen;
 a reference stamped more than ``controller.max_stamp_gap`` ahead of the measurements is refused.
+A measurement more than ``controller.brake_timeout`` (the plant's ``plant.command_timeout``)
+after the tick answered last holds at once: the plant braked meanwhile (``ServoLoop``).
 ``observer/status`` (dk_observer): an estimate withheld because its certificate refused it
 (reason ``uncertified``) holds the legs at once. In realtime, no measurement at all for
 ``controller.measurement_timeout`` (steady clock, 0.2 s) while the node runs holds too
@@ -55,7 +57,7 @@ from hexapod_kinematics.ros.params import (
     declare_timing_mode,
 )
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LOOP_PUB_QOS, loop_subscription_qos
-from hexapod_kinematics.ros.sources import SourceGate, fqn
+from hexapod_kinematics.ros.sources import GatedInput, SourceGate, fqn
 from hexapod_kinematics.ros.tap import LoopPublisher
 from hexapod_kinematics.rotations import matrix_to_quaternion
 from hexapod_kinematics.stamps import AHEAD, OLD, REBASED, StampStream
@@ -203,6 +205,18 @@ class ControllerNode(Node):
             self, 'controller.resume_timeout', 1.0,
             'controller/reset: most sim time to wait for the reference at the measured pose, s',
             0.0, 60.0))  # fmt: skip
+        following = (
+            declare(self, 'controller.max_following_error', 0.002,
+                    'computed_torque: a position error beyond this holds until controller/reset '
+                    '(a following-error limit), m', 0.0, 1.0),
+            declare(self, 'controller.max_following_angle', 0.02,
+                    'the same for the orientation error, rad', 0.0, 3.2),
+        )  # fmt: skip
+        brake_timeout_ns = int(1e9 * declare(
+            self, 'controller.brake_timeout', 0.05,
+            "the plant's plant.command_timeout: a measurement this long (sim) after the tick "
+            'answered last means the plant braked: hold until controller/reset, s (0: off)',
+            0.0, 60.0))  # fmt: skip
         self.stream = StampStream(max_gap_ns)
 
         join_tolerance = (
@@ -233,6 +247,8 @@ class ControllerNode(Node):
             mode,
             join_tolerance=join_tolerance,
             resume_timeout_ns=resume_timeout_ns,
+            brake_timeout_ns=brake_timeout_ns,
+            max_following_error=following if all(following) else None,
         )
         silence_s = declare(
             self,
@@ -289,9 +305,12 @@ class ControllerNode(Node):
         self._reference_gate = self.input_gates['platform/reference_safe']
         self._pose_gate = self.input_gates['platform/pose_estimate']
         self._twist_gate = self.input_gates['platform/twist_estimate']
-        self.create_subscription(
-            DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS
-        )
+        # observer/status holds the loop (a withheld estimate): from dk_observer only (a rogue
+        # 'uncertified' status held the legs and halted the trajectory)
+        self.observer_status = GatedInput(
+            self, DiagnosticStatus, 'observer/status', self.on_observer_status, COMMAND_QOS,
+            expected=fqn(ns, 'dk_observer'), log=self.log, shadow_node=shadow,
+        )  # fmt: skip
         self.create_service(Trigger, 'controller/reset', self.on_reset)
         self.add_on_set_parameters_callback(self.on_parameters)
 
@@ -459,9 +478,8 @@ class ControllerNode(Node):
             if pose[0] is not None:
                 values['measured_position'] = [float(x) for x in pose[0]]
                 values['measured_orientation'] = [float(x) for x in matrix_to_quaternion(pose[1])]
-        foreign = [
-            g.foreign_summary() for g in (self.gate, *self.input_gates.values()) if g.foreign
-        ]
+        gates = (self.gate, *self.input_gates.values(), self.observer_status.gate)
+        foreign = [g.foreign_summary() for g in gates if g.foreign]
         if foreign:
             values['foreign_publishers'] = '; '.join(foreign)
         cv.diagnostic_status('controller', level, message, values, out=self.status)
@@ -484,8 +502,13 @@ class ControllerNode(Node):
                 continue
             if p.value not in MODES:
                 return SetParametersResult(successful=False, reason=f'mode must be one of {MODES}')
-            self.loop.set_mode(p.value)
-            self.get_logger().info(f'controller.mode: {p.value}')
+            ok, why = self.loop.set_mode(p.value)
+            self.loop.events.clear()
+            if not ok:
+                return SetParametersResult(
+                    successful=False, reason=f'controller.mode: cannot leave the hold: {why}'
+                )
+            self.get_logger().info(f'controller.mode: {p.value} ({why})')
             self._publish_status(max(self.loop.newest_measurement_ns, 0))
         return SetParametersResult(successful=True)
 
