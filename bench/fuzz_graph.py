@@ -522,7 +522,9 @@ def _final_command(
         obs.spin(lambda: False, 0.3)  # a certified estimate again, then the guard and controller
         for s in ('guard/reset', 'controller/reset'):
             reset(s)
-        obs.spin(lambda: False, 1.0)  # the reference restarts at the measured pose, resumed
+        obs.spin(lambda: False, 0.5)  # the reference restarts at the measured pose
+        reset('guard/reset')  # a stop the platform did not follow clears at the measured pose
+        obs.spin(lambda: False, 1.0)  # resumed
         pose = PoseStamped()
         pose.header.frame_id = 'hexapod_base'
         pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = target.tolist()

@@ -79,8 +79,9 @@
                                       # to restart at the measured pose, else stays held
     controller.brake_timeout: 0.05    # s (sim), = plant.command_timeout: no answer for this long
                                       # (host stall, starved loop): the plant braked -> hold
-    controller.max_following_error: 0.002  # m, computed_torque: a larger error -> hold (0: off)
-    controller.max_following_angle: 0.02   # rad, likewise
+    controller.max_following_error: 0.01   # m, computed_torque: a larger error -> hold (0: off);
+                                           # an uncalibrated machine starts mm off (4.5 mm seen)
+    controller.max_following_angle: 0.1    # rad, likewise (22.5 mrad seen at such a start)
     # controller.wait_for_reference: auto   # wait for the tick's reference in lockstep
     # model.payload_mass, model.payload_com: the controller's own payload estimate (kg, m)
 

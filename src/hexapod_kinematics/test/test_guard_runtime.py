@@ -398,3 +398,35 @@ def test_a_reference_restarting_at_rest_at_the_measured_pose_is_no_jump(config, 
         assert (state.fault is None) == passes, (measured, ref, state.fault)
         if passes:
             np.testing.assert_array_equal(out.position, far)
+
+
+def test_reset_restarts_at_the_measured_pose_when_the_platform_did_not_follow_the_brake(config):
+    """A stop while the controller held the legs: the platform stayed 3 mm behind the braking
+    reference. A reference at rest at neither pose is refused; one at rest where the observer
+    measures the platform resets, and passing goes on from it without a jump fault."""
+    h = config.geometry.home_position
+    guard = RuntimeGuard(config, initial=_rest(h))
+    W = np.array([0.02, 0.0, 0.0, 0, 0, 0])
+    refs = [_constant_twist(h, np.eye(3), W, (k + 1) * DT) for k in range(400)]
+    why = 'estimate not certified: uniqueness radius 0.0012 mm'
+    for k, ref in enumerate(refs):
+        _, st = guard.update((k + 1) * DT, ref, None, why if k == 200 else None)
+    assert st.mode == 'stopped'
+    hold = st.brake.end()
+    platform = hold.position - np.array([0.003, 0.0, 0.0])  # where the legs were held
+    measured = (platform, np.eye(3))
+    t = 0.5
+    guard.update(t, _rest(platform + np.array([0.001, 0.0, 0.0])), measured, None)
+    ok, reason = guard.reset(t)
+    assert not ok and 'not at rest at the measured pose' in reason, reason
+    guard.update(t + DT, _rest(platform), measured, None)
+    ok, reason = guard.reset(t + DT)
+    assert ok and 'measured pose' in reason, reason
+    outs, states = _run(
+        guard,
+        [_constant_twist(platform, np.eye(3), W / 4, (k + 1) * DT) for k in range(50)],
+        t0=t + 2 * DT,
+        measured=lambda _t: measured,
+    )
+    assert all(s.mode == 'passing' and not s.latched for s in states)
+    np.testing.assert_allclose(outs[0].position, platform + W[:3] / 4 * DT)

@@ -160,6 +160,39 @@ def _call(client: Client, executor, name: str, timeout: float) -> tuple[bool, st
     return future.result().success, future.result().message
 
 
+GUARD_AGAIN_S = 1.5
+"""s: how long ``reset`` asks the guard again after the controller's reset (below)."""
+
+
+def _reset(client: Client, executor, timeout: float) -> int:
+    """plant/reset, guard/reset, controller/reset, each answer printed. A guard stop the
+    platform did not follow (the controller held its legs) clears only once the reference is
+    at rest at the measured pose, which the controller's reset asks the trajectory node for: a
+    guard reset refused before it is asked again, for up to ``GUARD_AGAIN_S``."""
+    answers: dict[str, tuple[bool, str] | None] = {}
+    for name in ('plant/reset', 'guard/reset', 'controller/reset'):
+        answers[name] = _call(client, executor, name, timeout)
+    guard = answers['guard/reset']
+    if guard is not None and not guard[0] and answers['controller/reset'] is not None:
+        deadline = time.monotonic() + GUARD_AGAIN_S
+        while time.monotonic() < deadline:
+            _spin_until(executor, lambda: False, 0.2)  # the re-based reference reaches the guard
+            again = _call(client, executor, 'guard/reset', timeout)
+            if again is None or again[0]:
+                answers['guard/reset'] = again
+                break
+    code = EXIT_OK
+    for name, result in answers.items():
+        if result is None:
+            print(f'{name}: no answer', file=sys.stderr)
+            code = EXIT_TIMEOUT
+            continue
+        print(f'{name}: {"ok" if result[0] else "refused"}: {result[1]}')
+        if not result[0] and code == EXIT_OK:
+            code = EXIT_REJECTED
+    return code
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='hexapod', description=__doc__.split('\n\n')[0])
     p.add_argument('--timeout', type=float, default=10.0, help='s to wait for each answer')
@@ -243,17 +276,7 @@ def _run(opts, client: Client, executor, msg) -> int:
         print(result[1])
         return EXIT_OK if result[0] else EXIT_REJECTED
     if opts.action == 'reset':
-        code = EXIT_OK
-        for name in ('plant/reset', 'guard/reset', 'controller/reset'):
-            result = _call(client, executor, name, timeout)
-            if result is None:
-                print(f'{name}: no answer', file=sys.stderr)
-                code = EXIT_TIMEOUT
-                continue
-            print(f'{name}: {"ok" if result[0] else "refused"}: {result[1]}')
-            if not result[0] and code == EXIT_OK:
-                code = EXIT_REJECTED
-        return code
+        return _reset(client, executor, timeout)
     # status
     _spin_until(
         executor, lambda: client.guard_state is not None and len(client.other) == 2, timeout

@@ -206,10 +206,10 @@ class ControllerNode(Node):
             'controller/reset: most sim time to wait for the reference at the measured pose, s',
             0.0, 60.0))  # fmt: skip
         following = (
-            declare(self, 'controller.max_following_error', 0.002,
+            declare(self, 'controller.max_following_error', 0.01,
                     'computed_torque: a position error beyond this holds until controller/reset '
                     '(a following-error limit), m', 0.0, 1.0),
-            declare(self, 'controller.max_following_angle', 0.02,
+            declare(self, 'controller.max_following_angle', 0.1,
                     'the same for the orientation error, rad', 0.0, 3.2),
         )  # fmt: skip
         brake_timeout_ns = int(1e9 * declare(

@@ -209,6 +209,7 @@ class RuntimeGuard:
         self._ref_since_fault: tuple[float, PathSample, bool, str] | None = None
         self._measured_ok = True
         self._measured_reason = ''
+        self._measured_pose = None  # the observer's newest pose, as ``update`` took it
         self._estimate_fault = ''
         if initial is not None:
             p, R, _, _ = _as_arrays(initial)
@@ -398,6 +399,7 @@ class RuntimeGuard:
 
         measured_report = None
         if measured_pose is not None:
+            self._measured_pose = measured_pose
             measured_report, mfault = self._check_measured(t, measured_pose)
             self._measured_ok = mfault is None
             self._measured_reason = '' if mfault is None else mfault.message
@@ -559,22 +561,32 @@ class RuntimeGuard:
             or float(np.linalg.norm(W[3:])) > c.resume_rate_tolerance
         ):
             return False, 'the latest reference is moving: resume from rest at the hold pose'
+        restart = hold
         if hold is not None:
             dp = float(np.linalg.norm(p - hold.position))
             dang = rotation_angle_between(hold.rotation, R)
             if dp > c.resume_position_tolerance or dang > c.resume_angle_tolerance:
-                return False, (
-                    f'the latest reference is {dp * 1e3:.3f} mm / {math.degrees(dang):.3f} deg '
-                    'from the hold pose: replan from the hold pose'
-                )
+                # The platform did not follow the braking reference (the controller held its
+                # legs, the plant braked): a reference at rest where the observer measures the
+                # platform is the restart without a step, as the controller's own resume asks
+                # of the trajectory node. Passing goes on from that reference.
+                if not self._at_measured(p, R, W, self._measured_pose):
+                    return False, (
+                        f'the latest reference is {dp * 1e3:.3f} mm / '
+                        f'{math.degrees(dang):.3f} deg from the hold pose and not at rest at '
+                        'the measured pose: replan from the hold pose or from the measured pose'
+                    )
+                restart = PathSample(p, R, W, np.zeros(6))
         self._fault = None
         self._ref_since_fault = None
         self._mode = PASSING
-        if hold is not None:
-            self._last = hold
+        if restart is not None:
+            self._last = restart
             self._last_t = t
             self._last_brake_time = 0.0
         self._brake = None
+        if restart is not hold:
+            return True, 'reset: passing from the reference at rest at the measured pose'
         return True, 'reset'
 
     def _state(self, t, report, measured_report, output_ok) -> GuardState:
