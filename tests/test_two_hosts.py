@@ -431,7 +431,13 @@ def test_a_link_cut_of_0_3_s_brakes_holds_and_recovers_after_reset(
     with _operator(two_hosts, ros_domain) as op:
         assert op.spin(
             lambda: op.sim > 300_000_000 and op.pose_pub.get_subscription_count() > 0, 180
-        ), 'the loop did not start over the two hosts'
+        ), (
+            f'the loop did not start over the two hosts (sim {op.sim * 1e-9:.3f} s, '
+            f'{op.pose_pub.get_subscription_count()} target_pose subscribers)\n--- plant:\n'
+            + node_processes.output('plant')[-2500:]
+            + '\n--- stack:\n'
+            + node_processes.output('stack')[-2500:]
+        )
         timings['start'] = time.monotonic() - t0
         assert op.reach(T1), (op.kinds(), [s.message for s in op.controller[-3:]])
         assert op.tracking(), 'not tracking before the cut'
