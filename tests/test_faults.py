@@ -26,18 +26,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from graph_user import GraphUser
 from mcap.reader import make_reader
-from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.ros import conversions as cv
-from hexapod_kinematics.ros.executor import make_executor
 from hexapod_kinematics.ros.qos import COMMAND_QOS
 from hexapod_sim.mcap_log import LogReader
 from hexapod_sim.ros.recorder import deserialize
@@ -52,21 +50,16 @@ NOISE = re.compile(
 )
 
 
-class Client:
+class Client(GraphUser):
     """A user of the graph: commands over topics and services, and what the graph reports."""
 
     def __init__(self, context):
-        self.node = rclpy.create_node('fault_client', namespace='hexapod', context=context)
-        self.ex = make_executor('events', context=context)
-        self.ex.add_node(self.node)
-        self.sim = 0
+        super().__init__(context, 'fault_client')
         self.statuses: list[DiagnosticStatus] = []
         self.controller: list[DiagnosticStatus] = []
         self.plant: list[tuple[int, dict]] = []
-        self.truth = None
+        self.watch_truth()
         n = self.node
-        n.create_subscription(PoseStamped, 'platform/pose_truth', self._truth, 10)
-        n.create_subscription(Clock, '/clock', self._clock, 10)
         self.status_sub = n.create_subscription(
             DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QOS
         )
@@ -79,12 +72,6 @@ class Client:
             MultiDOFJointTrajectory, 'platform/trajectory', COMMAND_QOS
         )
         self.reset_client = n.create_client(Trigger, 'controller/reset')
-
-    def _clock(self, msg):
-        self.sim = cv.stamp_to_ns(msg.clock)
-
-    def _truth(self, msg):
-        self.truth = cv.pose_from_msg(msg.pose)[0]
 
     def at(self, position, tolerance=0.3e-3, timeout=30):
         """True once the true platform position is within ``tolerance`` m of ``position``."""
@@ -119,14 +106,6 @@ class Client:
     def said(self):
         """What the trajectory node said, for a failure's message."""
         return [(cv.status_values(s)['kind'], s.message) for s in self.statuses]
-
-    def spin(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.ex.spin_once(timeout_sec=0.01)
-        return bool(predicate())
 
     def wait_running(self, sim_ns=300_000_000, timeout=180):
         return self.spin(
@@ -182,10 +161,6 @@ class Client:
                 return future.result().message
             self.spin(lambda: False, 0.2)
         return None
-
-    def close(self):
-        self.ex.shutdown()
-        self.node.destroy_node()
 
 
 def _children(pid: int) -> dict[str, int]:

@@ -23,12 +23,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from graph_user import GraphUser
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
@@ -36,7 +35,6 @@ from hexapod_control.bringup import write_overrides
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.ros import conversions as cv
-from hexapod_kinematics.ros.executor import make_executor
 from hexapod_kinematics.ros.qos import (
     COMMAND_QOS,
     COMMAND_QUEUE_QOS,
@@ -55,14 +53,12 @@ PARAMS = Path(__file__).resolve().parents[1] / 'config' / 'hexapod.yaml'
 LONG = 600.0  # s of sim time: the graph runs until the test stops it
 
 
-class Client:
+class Client(GraphUser):
     """A user and a rogue publisher in one node: commands, statuses, foreign loop messages."""
 
     def __init__(self, context, name='client'):
-        n = self.node = rclpy.create_node(name, namespace='hexapod', context=context)
-        self.ex = make_executor('events', context=context)
-        self.ex.add_node(n)
-        self.sim = -1
+        super().__init__(context, name, sim_start=-1)
+        n = self.node
         self.statuses, self.controller, self.observer, self.diagnostics, self.guard = (
             [],
             [],
@@ -71,7 +67,6 @@ class Client:
             [],
         )
         self.on_joints = None
-        n.create_subscription(Clock, '/clock', self._clock, 10)
         self.status_sub = n.create_subscription(
             DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QUEUE_QOS
         )
@@ -85,20 +80,9 @@ class Client:
         self.pose_pub = n.create_publisher(PoseStamped, 'platform/target_pose', COMMAND_QUEUE_QOS)
         self.reset = n.create_client(Trigger, 'controller/reset')
 
-    def _clock(self, msg):
-        self.sim = cv.stamp_to_ns(msg.clock)
-
     def _joints(self, msg):
         if self.on_joints is not None:
             self.on_joints(msg)
-
-    def spin(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.ex.spin_once(timeout_sec=0.01)
-        return bool(predicate())
 
     def wait_up(self, sim_ns=200_000_000):
         assert self.spin(
@@ -139,10 +123,6 @@ class Client:
         future = self.reset.call_async(Trigger.Request())
         assert self.spin(future.done, 30)
         return future.result()
-
-    def close(self):
-        self.ex.shutdown()
-        self.node.destroy_node()
 
 
 def _stop(graph) -> None:

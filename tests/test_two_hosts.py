@@ -42,14 +42,13 @@ import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
-from rosgraph_msgs.msg import Clock
+from graph_user import GraphUser
 from std_srvs.srv import Trigger
 
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros.domain import domain_env
-from hexapod_kinematics.ros.executor import make_executor
 from hexapod_kinematics.ros.qos import COMMAND_QOS
 from hexapod_sim.mcap_log import LogReader
 from hexapod_sim.ros.recorder import deserialize
@@ -271,20 +270,15 @@ def test_lockstep_over_two_hosts_gives_the_one_host_effort_stream(
 # --- realtime: the link cut for 0.3 s ----------------------------------------------------------
 
 
-class Operator:
+class Operator(GraphUser):
     """A user on the stack's host: target poses, resets, and what the graph reports."""
 
     def __init__(self, context):
-        self.node = rclpy.create_node('two_hosts_operator', namespace='hexapod', context=context)
-        self.ex = make_executor('events', context=context)
-        self.ex.add_node(self.node)
-        self.sim = 0
-        self.truth = None
+        super().__init__(context, 'two_hosts_operator')
+        self.watch_truth()
         self.statuses: list[DiagnosticStatus] = []
         self.controller: list[DiagnosticStatus] = []
         n = self.node
-        n.create_subscription(Clock, '/clock', self._clock, 10)
-        n.create_subscription(PoseStamped, 'platform/pose_truth', self._truth, 10)
         self.status_sub = n.create_subscription(
             DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QOS
         )
@@ -295,20 +289,6 @@ class Operator:
         self.resets = {
             name: n.create_client(Trigger, f'{name}/reset') for name in ('plant', 'controller')
         }
-
-    def _clock(self, msg):
-        self.sim = cv.stamp_to_ns(msg.clock)
-
-    def _truth(self, msg):
-        self.truth = cv.pose_from_msg(msg.pose)[0]
-
-    def spin(self, predicate, timeout):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.ex.spin_once(timeout_sec=0.01)
-        return bool(predicate())
 
     def mode(self) -> str | None:
         return cv.status_values(self.controller[-1]).get('mode') if self.controller else None
@@ -362,10 +342,6 @@ class Operator:
     def kinds(self) -> list[str]:
         return [cv.status_values(s).get('kind') for s in self.statuses]
 
-    def close(self):
-        self.ex.shutdown()
-        self.node.destroy_node()
-
 
 @contextlib.contextmanager
 def _operator(hosts: TwoHosts, domain: int):
@@ -386,9 +362,34 @@ def _operator(hosts: TwoHosts, domain: int):
             context.try_shutdown()
 
 
-def test_a_link_cut_of_0_3_s_brakes_holds_and_recovers_after_reset(
-    two_hosts, hosts_env, ros_domain, node_processes, tmp_path
-):
+FRESH_PROCESS = 'HEXAPOD_TWO_HOSTS_FRESH_PROCESS'
+"""Set in the interpreter the link-cut test runs in (below)."""
+
+
+def test_a_link_cut_of_0_3_s_brakes_holds_and_recovers_after_reset(request, tmp_path):
+    """The scenario below, in an interpreter of its own. The operator's DDS participant lives
+    in the stack's network namespace; in a process that had participants in the machine's
+    namespace before (the suite's earlier tests), it discovered nobody there in 180 s (two
+    clean-clone CI runs: 0 subscribers, no /clock; the plant's loop closed with the stack),
+    while as a process's first participant it did every time (3 of 3 runs of this file alone):
+    a real second host's operator is a process of its own too."""
+    if os.environ.get(FRESH_PROCESS) == '1':
+        _link_cut(
+            *(request.getfixturevalue(f) for f in ('two_hosts', 'hosts_env', 'ros_domain')),
+            request.getfixturevalue('node_processes'),
+            tmp_path,
+        )
+        return
+    argv = [sys.executable, '-m', 'pytest', '-q', '-x', '-p', 'no:cacheprovider', '-s']
+    argv.append(f'{Path(__file__).resolve()}::{request.node.name}')
+    env = dict(os.environ, **{FRESH_PROCESS: '1'})
+    env.pop('ROS_DOMAIN_ID', None)  # the inner run takes a fresh one of its own
+    done = subprocess.run(argv, env=env, capture_output=True, text=True, timeout=900, check=False)
+    print(done.stdout[-3000:])
+    assert done.returncode == 0, done.stdout[-8000:] + done.stderr[-3000:]
+
+
+def _link_cut(two_hosts, hosts_env, ros_domain, node_processes, tmp_path):
     """Realtime 250 Hz over the two hosts, at rest at a target 4 mm up: the stack's end of the
     link goes down for 0.3 s. The plant brakes within ``plant.command_timeout`` of the last
     command it got, the controller holds (``hold: … stale``), no process exits; once the link

@@ -42,7 +42,7 @@ LIVE_OUTPUTS = {
     'trajectory': ('platform/reference', 'trajectory_msgs.msg', 'MultiDOFJointTrajectory'),
 }
 """Node name -> the loop output a live node of that name publishes (topic, module, type)."""
-DEFAULT_WINDOW_S = 1.0
+DEFAULT_WINDOW_S = 2.0
 
 
 class GraphConflictError(ConfigError):
