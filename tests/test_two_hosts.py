@@ -286,8 +286,10 @@ class Operator(GraphUser):
             DiagnosticStatus, 'controller/status', self.controller.append, COMMAND_QOS
         )
         self.pose_pub = n.create_publisher(PoseStamped, 'platform/target_pose', COMMAND_QOS)
+        self.answers: list[tuple[str, bool, str]] = []  # every reset's answer
         self.resets = {
-            name: n.create_client(Trigger, f'{name}/reset') for name in ('plant', 'controller')
+            name: n.create_client(Trigger, f'{name}/reset')
+            for name in ('plant', 'controller', 'guard', 'observer')
         }
 
     def mode(self) -> str | None:
@@ -301,19 +303,29 @@ class Operator(GraphUser):
             if not client.wait_for_service(timeout_sec=1.0):
                 continue
             future = client.call_async(Trigger.Request())
-            if self.spin(future.done, 5.0) and future.result().success:
-                return future.result().message
+            if self.spin(future.done, 5.0):
+                self.answers.append((name, future.result().success, future.result().message))
+                if future.result().success:
+                    return future.result().message
             self.spin(lambda: False, 0.2)
         return None
 
     def tracking(self, timeout: float = 60.0) -> bool:
-        """Reset the controller while it holds; True once it tracks (computed torque)."""
+        """Recover as a user does while the controller holds (``hexapod reset``: the guard, the
+        controller, the guard again once the reference restarted at the measured pose; the
+        observer first when the hold says its estimate is not certified); True once it tracks
+        (computed torque)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.spin(lambda: bool(self.controller), 5.0):
                 if self.mode() == 'computed_torque':
                     return True
-                self.reset('controller')
+                if 'certified' in self.controller[-1].message:
+                    self.reset('observer', 2.0)
+                self.reset('guard', 1.0)
+                self.reset('controller', 5.0)
+                self.spin(lambda: False, 0.5)
+                self.reset('guard', 1.0)
             self.spin(lambda: False, 0.3)
         return False
 
@@ -469,7 +481,11 @@ def _link_cut(two_hosts, hosts_env, ros_domain, node_processes, tmp_path):
         t_reset = time.monotonic()
         plant_reset = op.reset('plant')
         assert plant_reset is not None, 'plant/reset did not answer'
-        assert op.tracking(), 'the controller does not track after controller/reset'
+        assert op.tracking(), (
+            'the controller does not track after the resets',
+            [s.message for s in op.controller[-4:]],
+            op.answers[-8:],
+        )
         timings['reset_to_tracking'] = time.monotonic() - t_reset
         attempts = op.reach(T2)
         assert attempts, (op.kinds(), [s.message for s in op.controller[-3:]])
