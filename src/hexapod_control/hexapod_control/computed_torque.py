@@ -140,6 +140,9 @@ class ComputedTorqueController:
         self.hold_scale = 1.0  # likewise for the hold
         self._kp, self._kd, self._ki = gains.kp, gains.kd, gains.ki
         self._hold_k, self._hold_c = self.hold_stiffness, self.hold_damping
+        # the scheduled gains' buffers: rewritten in place, no allocation per answer
+        self._scaled = [np.empty_like(a) for a in (gains.kp, gains.kd, gains.ki)]
+        self._hold_scaled = [np.empty_like(a) for a in (self.hold_stiffness, self.hold_damping)]
         self.integral = np.zeros(6)
         self.error = np.zeros(6)
         self._accel = np.zeros(6)
@@ -166,14 +169,21 @@ class ComputedTorqueController:
             if s == 1.0:
                 self._kp, self._kd, self._ki = g.kp, g.kd, g.ki
             else:
-                self._kp, self._kd, self._ki = g.kp * (s * s), g.kd * s, g.ki * (s * s * s)
+                kp, kd, ki = self._scaled
+                np.multiply(g.kp, s * s, out=kp)
+                np.multiply(g.kd, s, out=kd)
+                np.multiply(g.ki, s * s * s, out=ki)
+                self._kp, self._kd, self._ki = kp, kd, ki
         h = self._scale(self.hold_omega, interval_s)
         if h != self.hold_scale:
             self.hold_scale = h
             if h == 1.0:
                 self._hold_k, self._hold_c = self.hold_stiffness, self.hold_damping
             else:
-                self._hold_k, self._hold_c = self.hold_stiffness * (h * h), self.hold_damping * h
+                k, c = self._hold_scaled
+                np.multiply(self.hold_stiffness, h * h, out=k)
+                np.multiply(self.hold_damping, h, out=c)
+                self._hold_k, self._hold_c = k, c
 
     def _error(self, p, R, twist, p_d, R_d, twist_d, accel_d=None):
         """Servo: the commanded acceleration (``accel_d`` given) and the pose error (6,)."""
