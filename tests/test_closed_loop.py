@@ -452,7 +452,7 @@ def test_commands_over_topics_are_validated_and_tracked(graph, rclpy_context, sp
         assert spin(client.ex, lambda: client.kinds().count('done') >= 2, timeout=120), (
             client.kinds()
         )
-        assert graph.wait() == 0
+        assert graph.wait() == 0, graph.processes.output(graph.current_name)[-4000:]
     finally:
         client.close()
     truth = _messages(log, '/hexapod/platform/pose_truth')

@@ -138,7 +138,7 @@ def test_unsafe_commands_are_rejected_and_nothing_unsafe_reaches_the_legs(
         target = HOME + np.array([0.006, -0.004, 0.008])
         c.pose_pub.publish(_pose(target, euler_zxz_to_matrix(0.2, 0.1, -0.2)))
         assert spin(c.ex, lambda: 'done' in c.kinds(), timeout=120), c.kinds()
-        assert graph.wait() == 0
+        assert graph.wait() == 0, graph.processes.output(graph.current_name)[-4000:]
     finally:
         c.close()
     rejected = [s for s in c.statuses if s.level == DiagnosticStatus.ERROR]

@@ -45,6 +45,7 @@ from geometry_msgs.msg import PoseStamped
 from graph_user import GraphUser
 from std_srvs.srv import Trigger
 
+from hexapod_control.recovery import recover
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.ros import conversions as cv
@@ -286,47 +287,46 @@ class Operator(GraphUser):
             DiagnosticStatus, 'controller/status', self.controller.append, COMMAND_QOS
         )
         self.pose_pub = n.create_publisher(PoseStamped, 'platform/target_pose', COMMAND_QOS)
-        self.answers: list[tuple[str, bool, str]] = []  # every reset's answer
+        self.answers: list[tuple[str, tuple[bool, str] | None]] = []  # every reset's answer
         self.resets = {
-            name: n.create_client(Trigger, f'{name}/reset')
+            f'{name}/reset': n.create_client(Trigger, f'{name}/reset')
             for name in ('plant', 'controller', 'guard', 'observer')
         }
 
     def mode(self) -> str | None:
         return cv.status_values(self.controller[-1]).get('mode') if self.controller else None
 
+    def call(self, service: str) -> tuple[bool, str] | None:
+        """One call of ``service`` (a ``Trigger``); its answer (None: none in 5 s)."""
+        client = self.resets[service]
+        answer = None
+        if client.wait_for_service(timeout_sec=5.0):
+            future = client.call_async(Trigger.Request())
+            if self.spin(future.done, 5.0) and future.result() is not None:
+                answer = (future.result().success, future.result().message)
+        self.answers.append((service, answer))
+        return answer
+
     def reset(self, name: str, timeout: float = 10.0) -> str | None:
         """``name/reset`` until it answers success; its message (None: never)."""
-        client = self.resets[name]
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if not client.wait_for_service(timeout_sec=1.0):
-                continue
-            future = client.call_async(Trigger.Request())
-            if self.spin(future.done, 5.0):
-                self.answers.append((name, future.result().success, future.result().message))
-                if future.result().success:
-                    return future.result().message
+            answer = self.call(f'{name}/reset')
+            if answer is not None and answer[0]:
+                return answer[1]
             self.spin(lambda: False, 0.2)
         return None
 
     def tracking(self, timeout: float = 60.0) -> bool:
-        """Recover as a user does while the controller holds (``hexapod reset``: the guard, the
-        controller, the guard again once the reference restarted at the measured pose; the
-        observer first when the hold says its estimate is not certified); True once it tracks
-        (computed torque)."""
+        """Recover as a user does while the controller holds (``hexapod reset``:
+        ``hexapod_control.recovery``); True once it tracks (computed torque)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.spin(lambda: bool(self.controller), 5.0):
                 if self.mode() == 'computed_torque':
                     return True
-                if 'certified' in self.controller[-1].message:
-                    self.reset('observer', 2.0)
-                self.reset('guard', 1.0)
-                self.reset('controller', 5.0)
-                self.spin(lambda: False, 0.5)
-                self.reset('guard', 1.0)
-            self.spin(lambda: False, 0.3)
+                recover(self.call, lambda seconds: self.spin(lambda: False, seconds))
+            self.spin(lambda: False, 0.5)
         return False
 
     def move(self, position, timeout: float = 60.0) -> bool:
@@ -405,9 +405,11 @@ def _link_cut(two_hosts, hosts_env, ros_domain, node_processes, tmp_path):
     """Realtime 250 Hz over the two hosts, at rest at a target 4 mm up: the stack's end of the
     link goes down for 0.3 s. The plant brakes within ``plant.command_timeout`` of the last
     command it got, the controller holds (``hold: … stale``), no process exits; once the link
-    is up the loop runs again, and after ``plant/reset`` and ``controller/reset`` the platform
-    tracks a new target. The plant's log: one gap in the commands at the cut, the brake in it,
-    no end stop, every true pose inside the strokes."""
+    is up the loop runs again, and after ``plant/reset`` and ``hexapod reset``'s procedure
+    (``hexapod_control.recovery``: with ``observer/reset`` when the measurements came back later
+    than ``observer.recertify_gap``, which Fast DDS took 1.008 s to do in 1 of 10 runs here) the
+    platform tracks a new target. The plant's log: one gap in the commands at the cut, the brake
+    in it, no end stop, every true pose inside the strokes."""
     T1 = HOME + np.array([0.0, 0.002, 0.004])
     T2 = HOME + np.array([0.003, -0.002, 0.002])
     log, summary = tmp_path / 'cut.mcap', tmp_path / 'summary.json'
@@ -481,17 +483,23 @@ def _link_cut(two_hosts, hosts_env, ros_domain, node_processes, tmp_path):
         t_reset = time.monotonic()
         plant_reset = op.reset('plant')
         assert plant_reset is not None, 'plant/reset did not answer'
-        assert op.tracking(), (
-            'the controller does not track after the resets',
-            [s.message for s in op.controller[-4:]],
-            op.answers[-8:],
-        )
+        if not op.tracking():
+            pytest.fail(
+                'the controller does not track after the resets; its last statuses:\n'
+                + '\n'.join(s.message for s in op.controller[-4:])
+                + '\nthe resets answered:\n'
+                + '\n'.join(map(repr, op.answers[-10:]))
+                + '\n--- stack:\n'
+                + node_processes.output('stack')[-3000:],
+                pytrace=False,
+            )
         timings['reset_to_tracking'] = time.monotonic() - t_reset
         attempts = op.reach(T2)
         assert attempts, (op.kinds(), [s.message for s in op.controller[-3:]])
         node_processes.assert_alive()
     print(f'two hosts: {json.dumps({k: round(v, 3) for k, v in timings.items()})}')
     print(f'controller after the cut: {hold.message}; plant/reset: {plant_reset}')
+    print(f'the resets answered: {op.answers}')
     print(f'the new target reached at attempt {attempts}')
     plant.send_signal(signal.SIGINT)
     assert _wait(plant, 60) == 0, node_processes.output('plant')[-3000:]

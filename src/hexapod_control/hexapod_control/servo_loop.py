@@ -74,6 +74,9 @@ import numpy as np
 from hexapod_control.computed_torque import MODES, ComputedTorqueController
 from hexapod_kinematics.rotations import rotation_angle_between
 
+ESTIMATE_WITHHELD = 'the observer withholds its estimate'
+"""In ``reset``'s answer while the estimates stay withheld (``hexapod_control.recovery``)."""
+
 BUFFER = 256
 """Inputs kept per kind while they wait to be joined."""
 RESUME_POSITION_TOLERANCE = 1e-4
@@ -317,6 +320,7 @@ class ServoLoop:
         self.events: list[str] = []  # mode changes for the node to report
         self.refused: tuple[int, str] | None = None  # (stamp, why): an estimate withheld
         self.refused_ns = -1  # the newest tick whose estimate was withheld
+        self.refusal = ''  # the observer's reason for it
         self.interval_ns = float(period_ns)  # the answer interval the gains follow
 
     # --- inputs ---------------------------------------------------------------------------
@@ -342,6 +346,7 @@ class ServoLoop:
         like the watchdog's hold. Returns the hold answering that tick once its measurement is in
         (else ``measurement`` answers it)."""
         self.refused_ns = max(self.refused_ns, stamp)
+        self.refusal = why
         if self.mode == 'hold':
             return None
         self.refused = (stamp, why)
@@ -445,13 +450,16 @@ class ServoLoop:
         if self.mode != 'hold':
             return True, f'not holding (mode {self.mode})'
         m, j = self.measured, self.join
-        if m is None or self.watchdog.stale(m[0], j.latest_estimate_ns, j.latest_reference_ns):
-            return False, f'inputs still stale: {self.hold_reason or "no measurement"}'
+        if m is None:
+            return False, f'no measurement yet (held: {self.hold_reason or "-"})'
         if j.latest_estimate_ns < self.refused_ns:
             return False, (
                 f'no certified estimate since the one withheld at tick {self.refused_ns} ns: '
-                f'{self.hold_reason}'
+                f'{ESTIMATE_WITHHELD} ({self.refusal}): observer/reset certifies afresh'
             )
+        stale = self.watchdog.stale(m[0], j.latest_estimate_ns, j.latest_reference_ns)
+        if stale:  # what is stale now, which need not be what held the legs
+            return False, f'inputs still stale: {stale} (held: {self.hold_reason})'
         rate = float(np.max(np.abs(m[2])))
         if rate > RESUME_LEG_RATE:
             return False, (

@@ -9,7 +9,13 @@ import itertools
 import numpy as np
 import pytest
 
-from hexapod_control.servo_loop import MeasurementSilence, ServoLoop, TickJoin, Watchdog
+from hexapod_control.servo_loop import (
+    ESTIMATE_WITHHELD,
+    MeasurementSilence,
+    ServoLoop,
+    TickJoin,
+    Watchdog,
+)
 from hexapod_kinematics.tick_answers import TickAnswers
 
 P = 1_000_000  # 1 kHz, ns
@@ -165,6 +171,36 @@ def test_measurements_that_stop_while_the_controller_runs_hold_and_a_stall_does_
     assert MeasurementSilence(0, 50 * ms).update(10**12) is None  # 0: off
 
 
+def test_a_reset_names_what_keeps_the_loop_held_now_not_what_held_it_first():
+    """The link cut of two hosts: the silence held the legs; the measurements came back later
+    than the observer's recertify gap, and it withholds their estimates. controller/reset names
+    the observer's refusal and the way back (observer/reset), not the silence, which is over;
+    without any estimate since, it names the estimate's age now."""
+    for refused in (True, False):
+        loop = _loop(wait=False)
+        lengths = np.full(6, 0.5)
+        for k in range(3):
+            loop.reference(k * P, _ref(k))
+            loop.measurement(k * P, lengths, np.zeros(6))
+            assert _estimate(loop, k) is not None
+        loop.measurements_stopped('estimate stale: no measurement for 0.100 s')
+        why = 'uniqueness radius 4.1877 mm; needed 80.6973 mm (translation)'
+        for k in range(300, 320):
+            loop.reference(k * P, _ref(3))
+            loop.measurement(k * P, lengths, np.zeros(6))
+            if refused:
+                loop.estimate_refused(k * P, why)
+        ok, reason = loop.reset('computed_torque')
+        assert not ok and 'no measurement for' not in reason.split('(held:')[0], reason
+        if refused:
+            assert ESTIMATE_WITHHELD in reason and why in reason and 'observer/reset' in reason
+        else:
+            assert reason.startswith('inputs still stale: estimate stale (0.317 s)'), reason
+        _estimate(loop, 319)
+        ok, reason = loop.reset('computed_torque')
+        assert ok, reason
+
+
 def test_the_silence_holds_a_running_loop_once_and_the_next_measurement_gets_held_legs():
     loop = _loop(wait=False)
     lengths = np.full(6, 0.5)
@@ -298,6 +334,7 @@ def test_a_refused_estimate_holds_that_tick_whichever_message_comes_first(first)
     assert loop.measurement(4 * P, lengths, np.zeros(6)).hold
     ok, reason = loop.reset('computed_torque')
     assert not ok and 'no certified estimate since' in reason
+    assert ESTIMATE_WITHHELD in reason and why in reason and 'observer/reset' in reason
     loop.reference(5 * P, _ref(5))
     assert _estimate(loop, 5) is None  # a certified estimate again (held: no command)
     ok, reason = loop.reset('computed_torque')

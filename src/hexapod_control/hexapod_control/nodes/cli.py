@@ -5,7 +5,7 @@ answers), for users without the ros2 CLI and for scripts.
     hexapod waypoints FILE.yaml [--no-wait]       # [{position, orientation_zxz_deg, time}, ...]
     hexapod validate X Y Z [--zxz-deg ...]         # would the guard accept a move there? (VMO?)
     hexapod halt                                   # decelerate within limits to a stop
-    hexapod reset                                  # plant/reset, guard/reset, controller/reset
+    hexapod reset                                  # plant, guard, controller (observer if named)
     hexapod status                                 # guard/state, controller and observer status
 
 Positions in metres in the base frame ``hexapod_base``, angles in degrees (Euler z-x-z, the
@@ -34,6 +34,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from hexapod_control.recovery import recover
 from hexapod_control.ros import conversions as ccv
 from hexapod_kinematics.ros import conversions as cv
 from hexapod_kinematics.ros.executor import make_executor
@@ -94,6 +95,14 @@ class Client(Node):
         self.validate_pub = self.create_publisher(PoseStamped, 'guard/validate', COMMAND_QOS)
 
 
+MATCH_SETTLE_S = 0.5
+"""s: after this client sees the trajectory node's status writer, time for that writer to see
+this client's reader. Discovery is not symmetric: each side learns of the other's endpoints
+when the other's announcement arrives, and a status published before its writer knows this
+reader never reaches it (volatile). Measured here (split layout, realtime 200 Hz): 5 of 28
+``pose`` commands sent at once got no answer."""
+
+
 def _spin_until(executor, predicate, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -114,6 +123,7 @@ def _command(client: Client, executor, publisher, msg, wait: bool, timeout: floa
     if not _spin_until(executor, matched, timeout):
         print(f'no subscriber on {publisher.topic_name}: is the graph running?', file=sys.stderr)
         return EXIT_TIMEOUT
+    _spin_until(executor, lambda: False, MATCH_SETTLE_S)
     seen = len(client.statuses)
     publisher.publish(msg)
 
@@ -160,27 +170,13 @@ def _call(client: Client, executor, name: str, timeout: float) -> tuple[bool, st
     return future.result().success, future.result().message
 
 
-GUARD_AGAIN_S = 1.5
-"""s: how long ``reset`` asks the guard again after the controller's reset (below)."""
-
-
 def _reset(client: Client, executor, timeout: float) -> int:
-    """plant/reset, guard/reset, controller/reset, each answer printed. A guard stop the
-    platform did not follow (the controller held its legs) clears only once the reference is
-    at rest at the measured pose, which the controller's reset asks the trajectory node for: a
-    guard reset refused before it is asked again, for up to ``GUARD_AGAIN_S``."""
-    answers: dict[str, tuple[bool, str] | None] = {}
-    for name in ('plant/reset', 'guard/reset', 'controller/reset'):
-        answers[name] = _call(client, executor, name, timeout)
-    guard = answers['guard/reset']
-    if guard is not None and not guard[0] and answers['controller/reset'] is not None:
-        deadline = time.monotonic() + GUARD_AGAIN_S
-        while time.monotonic() < deadline:
-            _spin_until(executor, lambda: False, 0.2)  # the re-based reference reaches the guard
-            again = _call(client, executor, 'guard/reset', timeout)
-            if again is None or again[0]:
-                answers['guard/reset'] = again
-                break
+    """``hexapod_control.recovery.recover`` over this client's service calls, each answer
+    printed."""
+    answers = recover(
+        lambda name: _call(client, executor, name, timeout),
+        lambda seconds: _spin_until(executor, lambda: False, seconds),
+    )
     code = EXIT_OK
     for name, result in answers.items():
         if result is None:
@@ -261,6 +257,7 @@ def _run(opts, client: Client, executor, msg) -> int:
         ):
             print('no guard node answers guard/validate', file=sys.stderr)
             return EXIT_TIMEOUT
+        _spin_until(executor, lambda: False, MATCH_SETTLE_S)
         client.validate_pub.publish(msg)
         if not _spin_until(executor, lambda: client.validations, timeout):
             print('no answer on guard/validation', file=sys.stderr)

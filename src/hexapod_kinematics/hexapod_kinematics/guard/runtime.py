@@ -75,6 +75,10 @@ from hexapod_kinematics.guard.layers import (
 from hexapod_kinematics.path import PathSample
 from hexapod_kinematics.rotations import exp_so3, rotation_angle_between
 
+ESTIMATE_REFUSED = 'the observer refuses its estimate'
+"""In ``reset``'s answer while dk_observer withholds its estimates (``observer/reset`` is the
+way back after a long loss of samples; ``hexapod_control.recovery`` keys on it)."""
+
 IDLE = 'idle'
 PASSING = 'passing'
 BRAKING = 'braking'
@@ -546,8 +550,8 @@ class RuntimeGuard:
         if self._estimate_fault:
             return (
                 False,
-                f'condition not cleared: the observer refuses its estimate '
-                f'({self._estimate_fault})',
+                f'condition not cleared: {ESTIMATE_REFUSED} ({self._estimate_fault}): '
+                'observer/reset certifies afresh',
             )
         if self._ref_since_fault is None:
             return False, 'no reference received since the fault: send one at the hold pose'
