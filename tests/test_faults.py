@@ -30,7 +30,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from graph_user import GraphUser
 from mcap.reader import make_reader
-from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from hexapod_kinematics.geometry import load_preset
@@ -56,22 +55,17 @@ class Client(GraphUser):
     def __init__(self, context):
         super().__init__(context, 'fault_client')
         self.statuses: list[DiagnosticStatus] = []
-        self.controller: list[DiagnosticStatus] = []
         self.plant: list[tuple[int, dict]] = []
         self.watch_truth()
         n = self.node
         self.status_sub = n.create_subscription(
             DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QOS
         )
-        n.create_subscription(
-            DiagnosticStatus, 'controller/status', self.controller.append, COMMAND_QOS
-        )
         n.create_subscription(DiagnosticArray, '/diagnostics', self._diagnostics, COMMAND_QOS)
         self.pose_pub = n.create_publisher(PoseStamped, 'platform/target_pose', COMMAND_QOS)
         self.traj_pub = n.create_publisher(
             MultiDOFJointTrajectory, 'platform/trajectory', COMMAND_QOS
         )
-        self.reset_client = n.create_client(Trigger, 'controller/reset')
 
     def at(self, position, tolerance=0.3e-3, timeout=30):
         """True once the true platform position is within ``tolerance`` m of ``position``."""
@@ -82,18 +76,6 @@ class Client(GraphUser):
             ),
             timeout,
         )
-
-    def tracking(self, timeout=60):
-        """Make sure the controller tracks (a reset if it holds); True once it does."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.spin(lambda: bool(self.controller), 5.0):
-                mode = cv.status_values(self.controller[-1]).get('mode')
-                if mode == 'computed_torque':
-                    return True
-                self.reset_controller(10)
-            self.spin(lambda: False, 0.3)
-        return False
 
     def _diagnostics(self, msg):
         for s in msg.status:
@@ -149,18 +131,6 @@ class Client(GraphUser):
                         break  # send it again
                     seen = len(self.statuses)  # the interrupted command goes on
         return False
-
-    def reset_controller(self, timeout=30):
-        """controller/reset until it answers success (the inputs may still be stale)."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if not self.reset_client.wait_for_service(timeout_sec=1.0):
-                continue
-            future = self.reset_client.call_async(Trigger.Request())
-            if self.spin(future.done, 5.0) and future.result().success:
-                return future.result().message
-            self.spin(lambda: False, 0.2)
-        return None
 
 
 def _children(pid: int) -> dict[str, int]:
@@ -320,7 +290,8 @@ def test_respawned_nodes_rejoin_the_running_loop_and_the_platform_holds_meanwhil
 
     try:
         assert client.wait_running(), 'the loop did not start'
-        assert client.tracking() and client.move(T1) and client.at(T1), client.said()
+        assert client.tracking(), client.recovery_story()
+        assert client.move(T1) and client.at(T1), client.said()
         # 1. the controller: the plant brakes, the new controller takes over
         pids = _children(bringup.pid)
         last_ok = client.sim
@@ -332,7 +303,8 @@ def test_respawned_nodes_rejoin_the_running_loop_and_the_platform_holds_meanwhil
         n = len(client.controller)
         assert client.spin(lambda: len(client.controller) > n, 60), 'no new controller'
         assert client.spin(lambda: client.plant[-1][1].get('brake') == 'False', 60)
-        assert client.tracking() and client.at(T1)
+        assert client.tracking(), client.recovery_story()
+        assert client.at(T1), client.said()
         # 2. the observer: the controller holds, then resumes after a reset
         pids = _children(bringup.pid)
         os.kill(pids['dk_observer'], signal.SIGKILL)
@@ -340,7 +312,8 @@ def test_respawned_nodes_rejoin_the_running_loop_and_the_platform_holds_meanwhil
             lambda: cv.status_values(client.controller[-1]).get('mode') == 'hold', 30
         ), 'the controller did not hold'
         assert respawned('dk_observer', pids['dk_observer'])
-        assert client.tracking() and client.at(T1)
+        assert client.tracking(), client.recovery_story()
+        assert client.at(T1), client.said()
         # 3. the trajectory: the new one starts at the measured pose, not at home
         pids = _children(bringup.pid)
         old = client.trajectory_endpoints()
@@ -355,7 +328,8 @@ def test_respawned_nodes_rejoin_the_running_loop_and_the_platform_holds_meanwhil
         assert client.spin(lambda: len(client.trajectory_endpoints() - old) == 2, 60), (
             'the new trajectory node is not matched'
         )
-        assert client.tracking() and client.at(T1)
+        assert client.tracking(), client.recovery_story()
+        assert client.at(T1), client.said()
         assert client.move(T2) and client.at(T2, 0.2e-3), client.said()
         graph.processes.assert_alive()
     finally:

@@ -32,6 +32,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from hexapod_control.bringup import write_overrides
+from hexapod_control.servo_loop import ESTIMATE_WITHHELD
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.ros import conversions as cv
@@ -59,26 +60,17 @@ class Client(GraphUser):
     def __init__(self, context, name='client'):
         super().__init__(context, name, sim_start=-1)
         n = self.node
-        self.statuses, self.controller, self.observer, self.diagnostics, self.guard = (
-            [],
-            [],
-            [],
-            [],
-            [],
-        )
+        self.statuses, self.observer, self.diagnostics, self.guard = [], [], [], []
         self.on_joints = None
         self.status_sub = n.create_subscription(
             DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QUEUE_QOS
-        )
-        n.create_subscription(
-            DiagnosticStatus, 'controller/status', self.controller.append, COMMAND_QOS
         )
         n.create_subscription(DiagnosticStatus, 'observer/status', self.observer.append, 100)
         n.create_subscription(DiagnosticArray, '/diagnostics', self.diagnostics.append, 100)
         n.create_subscription(DiagnosticArray, 'guard/state', self.guard.append, LATCHED_QOS)
         n.create_subscription(JointState, 'legs/joint_states', self._joints, LOOP_SUB_QOS)
         self.pose_pub = n.create_publisher(PoseStamped, 'platform/target_pose', COMMAND_QUEUE_QOS)
-        self.reset = n.create_client(Trigger, 'controller/reset')
+        self.reset_client = n.create_client(Trigger, 'controller/reset')
 
     def _joints(self, msg):
         if self.on_joints is not None:
@@ -119,8 +111,8 @@ class Client(GraphUser):
         assert self.spin(lambda: self.kinds().count('done') > n, timeout), self.kinds()[-5:]
 
     def call_reset(self):
-        assert self.reset.wait_for_service(timeout_sec=30)
-        future = self.reset.call_async(Trigger.Request())
+        assert self.reset_client.wait_for_service(timeout_sec=30)
+        future = self.reset_client.call_async(Trigger.Request())
         assert self.spin(future.done, 30)
         return future.result()
 
@@ -516,9 +508,11 @@ def test_row6_a_hold_is_visible_refuses_commands_and_resumes_from_the_platform(
             answer = c.call_reset()
             if answer.success:
                 break
-            assert 'still stale' in answer.message or 'still moving' in answer.message, (
-                answer.message
-            )
+            # the estimate is stale, the observer may have withheld one after its stall (it
+            # certifies again by itself), or a leg still moves
+            assert any(
+                why in answer.message for why in ('still stale', 'still moving', ESTIMATE_WITHHELD)
+            ), answer.message
             c.spin(lambda: False, 0.1)
         assert answer.success and 'measured pose' in answer.message, answer.message
         assert c.spin(lambda: 'resumed' in c.kinds(), 60), c.kinds()

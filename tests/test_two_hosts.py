@@ -43,9 +43,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from graph_user import GraphUser
-from std_srvs.srv import Trigger
 
-from hexapod_control.recovery import recover
 from hexapod_kinematics.geometry import load_preset
 from hexapod_kinematics.inverse_kinematics import leg_lengths
 from hexapod_kinematics.ros import conversions as cv
@@ -278,56 +276,11 @@ class Operator(GraphUser):
         super().__init__(context, 'two_hosts_operator')
         self.watch_truth()
         self.statuses: list[DiagnosticStatus] = []
-        self.controller: list[DiagnosticStatus] = []
         n = self.node
         self.status_sub = n.create_subscription(
             DiagnosticStatus, 'trajectory/status', self.statuses.append, COMMAND_QOS
         )
-        n.create_subscription(
-            DiagnosticStatus, 'controller/status', self.controller.append, COMMAND_QOS
-        )
         self.pose_pub = n.create_publisher(PoseStamped, 'platform/target_pose', COMMAND_QOS)
-        self.answers: list[tuple[str, tuple[bool, str] | None]] = []  # every reset's answer
-        self.resets = {
-            f'{name}/reset': n.create_client(Trigger, f'{name}/reset')
-            for name in ('plant', 'controller', 'guard', 'observer')
-        }
-
-    def mode(self) -> str | None:
-        return cv.status_values(self.controller[-1]).get('mode') if self.controller else None
-
-    def call(self, service: str) -> tuple[bool, str] | None:
-        """One call of ``service`` (a ``Trigger``); its answer (None: none in 5 s)."""
-        client = self.resets[service]
-        answer = None
-        if client.wait_for_service(timeout_sec=5.0):
-            future = client.call_async(Trigger.Request())
-            if self.spin(future.done, 5.0) and future.result() is not None:
-                answer = (future.result().success, future.result().message)
-        self.answers.append((service, answer))
-        return answer
-
-    def reset(self, name: str, timeout: float = 10.0) -> str | None:
-        """``name/reset`` until it answers success; its message (None: never)."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            answer = self.call(f'{name}/reset')
-            if answer is not None and answer[0]:
-                return answer[1]
-            self.spin(lambda: False, 0.2)
-        return None
-
-    def tracking(self, timeout: float = 60.0) -> bool:
-        """Recover as a user does while the controller holds (``hexapod reset``:
-        ``hexapod_control.recovery``); True once it tracks (computed torque)."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if self.spin(lambda: bool(self.controller), 5.0):
-                if self.mode() == 'computed_torque':
-                    return True
-                recover(self.call, lambda seconds: self.spin(lambda: False, seconds))
-            self.spin(lambda: False, 0.5)
-        return False
 
     def move(self, position, timeout: float = 60.0) -> bool:
         kinds = self.kinds()
