@@ -9,6 +9,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -167,3 +168,27 @@ def test_the_clock_is_taken_only_from_this_namespace(rclpy_context):
         rx.close()
         other.destroy_node()
         ours.destroy_node()
+
+
+def test_an_unattributed_sample_is_the_live_ones_while_the_others_are_silent(rclpy_context):
+    """A second publisher matched but silent (as a SIGKILLed node's, matched until its lease
+    ends): a sample whose shadow twin never comes (here bytes no publisher sent, as when the
+    twin is late on a loaded host) is admitted as the live admitted publisher's; once the other
+    one sends (refused, named), an unattributed sample is refused."""
+    rx = Receiver(rclpy_context, expected='/hexapod/controller')
+    ctl, pc = _publisher(rclpy_context, 'controller')
+    silent, ps = _publisher(rclpy_context, 'rogue')
+    try:
+        rx.spin(0.3)
+        assert all(_send(rx, pc, [1, 2]).values())
+        assert not rx.gate._fast  # two matched: every sample is attributed
+        assert rx.gate.admit(serialize_message(_command(3))), rx.gate.reason
+        assert rx.gate.unattributed == 1
+        assert _send(rx, ps, [100]) == {100: False}
+        assert all(_send(rx, pc, [4]).values())  # the admitted one is alive
+        assert not rx.gate.admit(serialize_message(_command(5)))
+        assert rx.gate.reason == 'sample not attributable to a publisher'
+    finally:
+        rx.close()
+        ctl.destroy_node()
+        silent.destroy_node()
