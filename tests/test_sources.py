@@ -174,7 +174,7 @@ def test_an_unattributed_sample_is_the_live_ones_while_the_others_are_silent(rcl
     """A second publisher matched but silent (as a SIGKILLed node's, matched until its lease
     ends): a sample whose shadow twin never comes (here bytes no publisher sent, as when the
     twin is late on a loaded host) is admitted as the live admitted publisher's; once the other
-    one sends (refused, named), an unattributed sample is refused."""
+    one sends (refused, named), an unattributed sample is refused, for good."""
     rx = Receiver(rclpy_context, expected='/hexapod/controller')
     ctl, pc = _publisher(rclpy_context, 'controller')
     silent, ps = _publisher(rclpy_context, 'rogue')
@@ -188,6 +188,9 @@ def test_an_unattributed_sample_is_the_live_ones_while_the_others_are_silent(rcl
         assert all(_send(rx, pc, [4]).values())  # the admitted one is alive
         assert not rx.gate.admit(serialize_message(_command(5)))
         assert rx.gate.reason == 'sample not attributable to a publisher'
+        rx.spin(0.3)  # the other one silent again
+        assert all(_send(rx, pc, [6]).values())
+        assert not rx.gate.admit(serialize_message(_command(7)))
     finally:
         rx.close()
         ctl.destroy_node()

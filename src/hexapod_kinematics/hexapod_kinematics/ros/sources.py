@@ -308,15 +308,14 @@ class SourceGate:
             # node's, ~20 s, while its restart runs: found in the respawn test, where one in
             # tens of the new observer's estimates went unattributed and was refused, the
             # controller's estimate went stale and the platform drifted off its target). So
-            # while the admitted one is alive and no other has sent for RESTART_SILENCE_NS, an
-            # unattributed sample is taken as the admitted one's; a publisher that sends is
-            # attributed on most samples, and from its first one on this is refused.
-            now = time.monotonic_ns()
-            recent = now - self._adopted_seen_ns < RESTART_SILENCE_NS
-            quiet = all(now - f.last_ns >= RESTART_SILENCE_NS for f in self.foreign.values())
-            if (status.current_count == 1 and (not self.foreign or recent)) or (
-                recent and quiet and self.adopted is not None
-            ):
+            # while the admitted one is alive and no other publisher was ever seen sending (the
+            # refused samples of the admitted one itself, before it was adopted as a restart,
+            # do not count), an unattributed sample is taken as the admitted one's; a publisher
+            # that sends is attributed on most samples, and from its first one on this is
+            # refused for good.
+            recent = time.monotonic_ns() - self._adopted_seen_ns < RESTART_SILENCE_NS
+            alone = self.adopted is not None and all(g == self.adopted for g in self.foreign)
+            if (status.current_count == 1 and (not self.foreign or recent)) or (recent and alone):
                 self.unattributed += 1
                 return True
             return self._refuse(None, 'sample not attributable to a publisher')
