@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from hexapod_kinematics.ros.domain import domain_env, private_domain
+from hexapod_kinematics.ros.shm import remove_dead_segments
 
 BIN = Path(sys.prefix) / 'bin'
 
@@ -120,6 +121,7 @@ def node_processes(ros_env, tmp_path):
         yield procs
     finally:
         procs.stop_all()
+        remove_dead_segments()  # of the nodes this test killed: they would stall the next graphs
 
 
 @pytest.fixture
@@ -150,3 +152,8 @@ def spin_until(executor, predicate, timeout: float, period: float = 0.01) -> boo
 def spin():
     """``spin(executor, predicate, timeout)``: bounded spinning for probes."""
     return spin_until
+
+
+def pytest_sessionstart(session):
+    """Fast DDS shared memory that killed processes of earlier runs left (``ros.shm``)."""
+    remove_dead_segments()

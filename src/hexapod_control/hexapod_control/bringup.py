@@ -51,6 +51,7 @@ from hexapod_control.supervision import END, RESPAWN, Supervisor
 from hexapod_kinematics.geometry import PresetError, find_config_file
 from hexapod_kinematics.ros.executor import EXECUTORS, run_graph
 from hexapod_kinematics.ros.params import ConfigError
+from hexapod_kinematics.ros.shm import remove_dead_segments
 
 WITHOUT_GUARD_REMAP = 'platform/reference_safe:=platform/reference'
 """Without the guard, ik and controller read the trajectory's reference directly."""
@@ -200,7 +201,7 @@ class Extras:
 
     def start(self, spec: NodeSpec, specs, params: list[Path], namespace: str, executor: str):
         cmd = _command(ProcessPlan(spec.name, (spec,)), specs, params, namespace, executor)
-        self.procs[spec.name] = subprocess.Popen(cmd, env=dict(os.environ))
+        self.procs[spec.name] = subprocess.Popen(cmd, env=dict(os.environ, **{CHILD_ENV: '1'}))
 
     def report_failures(self) -> None:
         for name, proc in self.procs.items():
@@ -255,7 +256,7 @@ def run_processes(
         cpus = plan.cpus
         procs[plan.name] = subprocess.Popen(
             _command(plan, specs, params, namespace, executor),
-            env=dict(os.environ),
+            env=dict(os.environ, **{CHILD_ENV: '1'}),
             preexec_fn=(lambda c=cpus: os.sched_setaffinity(0, c)) if cpus else None,
         )
         signalled.discard(plan.name)
@@ -289,6 +290,7 @@ def run_processes(
                 break
             for name in supervisor.due(now):
                 del final[name]
+                _remove_dead_segments()  # the killed node's shared memory (module shm)
                 launch(by_name[name])
                 print(f'[bringup] node {name} respawned (pid {procs[name].pid})', flush=True)
             time.sleep(0.05)
@@ -357,8 +359,27 @@ def run_composed(specs, params: list[Path], namespace: str, executor_kind: str) 
         extras.stop()
 
 
+CHILD_ENV = 'HEXAPOD_BRINGUP_CHILD'
+"""Set for the processes bringup starts: only the top-level bringup (before it starts any) and
+its supervisor (before a respawn) remove dead participants' shared memory, never a child while
+its siblings create theirs."""
+
+
+def _remove_dead_segments() -> None:
+    if os.environ.get(CHILD_ENV) == '1':
+        return
+    removed = remove_dead_segments()
+    if removed:
+        print(
+            f'[bringup] removed the Fast DDS shared memory of {len(removed)} dead '
+            'participants and ports (a killed process left them; they stall the living)',
+            flush=True,
+        )
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(sys.argv[1:] if argv is None else argv)
+    _remove_dead_segments()
     try:
         specs = select(args.nodes, args.without, args.extras)
         params = [find_config_file(args.params_file)]
