@@ -102,9 +102,10 @@ def test_reset_recovers_a_machine_side_stall_longer_than_the_recertify_gap(
     assert reset.returncode == 0, reset.stdout + reset.stderr
     again = _cli(ros_env, 'pose', '-0.002', '0.001', '0.534')
     if again.returncode == 1 and 'held by controller' in again.stdout:
-        # A hold of its own after the recovery: a loop publish blocked ~0.33 s in Fast DDS
-        # (synchronous publication; seen in 1 of 6 runs here, not the reset's doing, left open
-        # in issue 11's note). A user resets again; the recovery itself is asserted above.
+        # A hold of its own after the recovery: a loop publish blocked ~0.33 s while Fast DDS
+        # opened this client's shared-memory port under the writer's send lock (README,
+        # "Faults": seen in 1 of 6 runs here, not the reset's doing). A user resets again; the
+        # recovery itself is asserted above.
         print(f'a new hold after the recovery: {again.stdout.strip()}')
         retry = _cli(ros_env, 'reset')
         assert retry.returncode == 0, retry.stdout + retry.stderr
