@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from hexapod_kinematics.ros.domain import domain_env, private_domain
+from hexapod_kinematics.ros.executor import spin_until
 from hexapod_kinematics.ros.shm import remove_dead_segments
 
 BIN = Path(sys.prefix) / 'bin'
@@ -136,16 +137,6 @@ def rclpy_context(ros_domain):
         yield context
     finally:
         context.try_shutdown()
-
-
-def spin_until(executor, predicate, timeout: float, period: float = 0.01) -> bool:
-    """Spin ``executor`` until ``predicate()`` holds or ``timeout`` s pass; return it."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=period)
-    return bool(predicate())
 
 
 @pytest.fixture

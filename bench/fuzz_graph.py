@@ -480,12 +480,9 @@ class Observer:
         return sum(k in ('accepted', 'rejected', 'superseded') for k in self.kinds())
 
     def spin(self, predicate, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.ex.spin_once(timeout_sec=0.005)
-        return bool(predicate())
+        from hexapod_kinematics.ros.executor import spin_until
+
+        return spin_until(self.ex, predicate, timeout, period=0.005)
 
     def call(self, name: str, timeout: float = 10.0):
         from std_srvs.srv import Trigger

@@ -14,7 +14,7 @@ from std_srvs.srv import Trigger
 
 from hexapod_control.recovery import recover
 from hexapod_kinematics.ros import conversions as cv
-from hexapod_kinematics.ros.executor import make_executor
+from hexapod_kinematics.ros.executor import make_executor, spin_until
 from hexapod_kinematics.ros.qos import COMMAND_QOS
 
 
@@ -48,12 +48,7 @@ class GraphUser:
 
     def spin(self, predicate, timeout: float) -> bool:
         """Spin until ``predicate()`` holds or ``timeout`` s pass; its last value."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.ex.spin_once(timeout_sec=0.01)
-        return bool(predicate())
+        return spin_until(self.ex, predicate, timeout)
 
     def mode(self) -> str | None:
         """The controller's mode in its newest status (None before the first)."""

@@ -451,7 +451,7 @@ class ServoLoop:
             return True, f'not holding (mode {self.mode})'
         m, j = self.measured, self.join
         if m is None:
-            return False, f'no measurement yet (held: {self.hold_reason or "-"})'
+            return False, f'inputs still stale: no measurement yet (held: {self.hold_reason})'
         if j.latest_estimate_ns < self.refused_ns:
             return False, (
                 f'no certified estimate since the one withheld at tick {self.refused_ns} ns: '

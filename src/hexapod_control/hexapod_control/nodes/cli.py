@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from collections.abc import Sequence
 
 import numpy as np
@@ -37,7 +36,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from hexapod_control.recovery import recover
 from hexapod_control.ros import conversions as ccv
 from hexapod_kinematics.ros import conversions as cv
-from hexapod_kinematics.ros.executor import make_executor
+from hexapod_kinematics.ros.executor import make_executor, spin_until
 from hexapod_kinematics.ros.qos import COMMAND_QOS, LATCHED_QOS
 from hexapod_kinematics.rotations import (
     euler_zxz_to_matrix,
@@ -104,12 +103,7 @@ reader never reaches it (volatile). Measured here (split layout, realtime 200 Hz
 
 
 def _spin_until(executor, predicate, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        executor.spin_once(timeout_sec=0.02)
-    return bool(predicate())
+    return spin_until(executor, predicate, timeout, period=0.02)
 
 
 def _print_status(status: DiagnosticStatus) -> None:

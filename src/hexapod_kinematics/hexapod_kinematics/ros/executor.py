@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 
 import rclpy
@@ -96,6 +97,17 @@ def spin(executor, context=None, period: float = 0.1) -> None:
     ok = (lambda: context.ok()) if context is not None else rclpy.ok
     while STOP.signum == 0 and ok():
         executor.spin_once(timeout_sec=period)
+
+
+def spin_until(executor, predicate, timeout: float, period: float = 0.01) -> bool:
+    """Spin ``executor`` until ``predicate()`` holds or ``timeout`` s pass; its last value (a
+    client's bounded wait: the command-line client, the tests, the fuzzer)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        executor.spin_once(timeout_sec=period)
+    return bool(predicate())
 
 
 def parse_executor(argv: Sequence[str]) -> tuple[str, list[str]]:
