@@ -24,6 +24,8 @@ from rclpy.node import Node
 from hexapod_kinematics.ros.params import ConfigError
 
 NAMES = ['timing.rate', 'timing.mode']
+RETRY_S = 0.5
+"""s: a request not answered this long is sent again (within ``timeout_s``)."""
 HELPER_SUFFIXES = ('_sources', '_recorder')
 """The graph's helper nodes (``ros.sources`` gates, the plant's recorder): no parameter services,
 never asked (waiting for them would delay every start by ``timeout_s``)."""
@@ -81,7 +83,7 @@ class TimingCheck:
         self.peers: dict[str, tuple[float | None, str | None]] = {}
         self.silent: list[str] = []
         self.done = False
-        self._pending: dict[str, tuple] = {}  # name -> (client, future or None)
+        self._pending: dict[str, tuple] = {}  # name -> (client, future or None, sent at)
         self._deadline = None
 
     def update(self) -> bool:
@@ -97,15 +99,16 @@ class TimingCheck:
                 if name.endswith(HELPER_SUFFIXES):
                     continue
                 client = self.node.create_client(GetParameters, f'{ns}/{name}/get_parameters')
-                self._pending[name] = (client, None)
-        for name, (client, future) in list(self._pending.items()):
-            if future is None:
-                if client.service_is_ready():
-                    self._pending[name] = (client, client.call_async(GetParameters.Request(
-                        names=NAMES)))  # fmt: skip
-            elif future.done():
+                self._pending[name] = (client, None, now)
+        for name, (client, future, sent) in list(self._pending.items()):
+            if future is not None and future.done():
                 self.peers[name] = _values(future.result())
                 self._finish(name)
+            elif client.service_is_ready() and (future is None or now - sent >= RETRY_S):
+                # asked (again): a request sent before the server knew this new client's
+                # reader has its answer lost (discovery is not symmetric); asking is idempotent
+                self._pending[name] = (client, client.call_async(GetParameters.Request(
+                    names=NAMES)), now)  # fmt: skip
         if self._pending and now < self._deadline:
             return False
         self.silent = sorted(self._pending)
@@ -123,7 +126,7 @@ class TimingCheck:
         return True
 
     def _finish(self, name: str) -> None:
-        client, _ = self._pending.pop(name)
+        client, _, _ = self._pending.pop(name)
         self.node.destroy_client(client)
 
 
